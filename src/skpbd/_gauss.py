@@ -1,0 +1,338 @@
+"""Batched Gaussian algebra on stacked arrays.
+
+Every function works on arrays with arbitrary leading (batch) axes: vectors are
+``(..., D)`` and matrices ``(..., D, D)``. This module is the single source of the
+Gaussian formulas used by the mixtures, GMR, the task-parameterized model and the
+controllers; nothing here knows about estimators.
+
+Numerical conventions (see DESIGN.md):
+
+* Covariances are factorized with Cholesky, never inverted or ``det``-ed directly.
+* ``inv_cholesky`` returns ``L^{-1}`` for ``Sigma = L L^T``. It is computed with a
+  batched LU solve against the identity because numpy has no batched triangular
+  solve and scipy's batched ``solve_triangular`` loops in Python (about 15x slower
+  for ten 3x3 factors); LU with partial pivoting on a triangular matrix is backward
+  stable, so nothing is lost.
+* ``log|Sigma| = 2 sum(log(diag(L)))``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+LOG_2PI = float(np.log(2.0 * np.pi))
+
+__all__ = [
+    "affine",
+    "cholesky",
+    "condition",
+    "eigenvalue_floor",
+    "inv_cholesky",
+    "log_det_from_cholesky",
+    "log_pdf",
+    "log_pdf_from_inv_cholesky",
+    "product",
+    "regression",
+    "symmetrize",
+    "tikhonov",
+]
+
+
+def symmetrize(mat: np.ndarray) -> np.ndarray:
+    """Return ``(M + M^T) / 2`` over the last two axes."""
+    return 0.5 * (mat + np.swapaxes(mat, -1, -2))
+
+
+def tikhonov(cov: np.ndarray, rho: float) -> np.ndarray:
+    """Tikhonov regularization ``Sigma + rho I`` (report eq. 2.1.2).
+
+    Parameters
+    ----------
+    cov : ndarray of shape (..., D, D)
+    rho : float
+        Non-negative value added to every diagonal entry.
+
+    Returns
+    -------
+    ndarray of shape (..., D, D)
+        A new array; ``cov`` is not modified.
+    """
+    out = np.array(cov, dtype=float, copy=True)
+    if rho:
+        d = out.shape[-1]
+        out[..., np.arange(d), np.arange(d)] += rho
+    return out
+
+
+def eigenvalue_floor(cov: np.ndarray, min_eigval: float) -> np.ndarray:
+    """Raise every eigenvalue of ``cov`` to at least ``min_eigval`` (eq. 2.1.1).
+
+    The report writes the floored matrix as ``V diag(max(lambda_i, lambda_min)^2)
+    V^T``, which is consistent only when ``lambda_i`` denotes the square roots of
+    the eigenvalues (standard deviations along the principal axes). Here the floor
+    is stated directly on the eigenvalues (variances): ``Sigma <- V max(Lambda,
+    min_eigval) V^T``.
+
+    Parameters
+    ----------
+    cov : ndarray of shape (..., D, D)
+        Symmetric matrices.
+    min_eigval : float
+        Smallest admissible eigenvalue, in the units of ``cov``.
+
+    Returns
+    -------
+    ndarray of shape (..., D, D)
+    """
+    eigval, eigvec = np.linalg.eigh(symmetrize(np.asarray(cov, dtype=float)))
+    eigval = np.maximum(eigval, min_eigval)
+    return symmetrize((eigvec * eigval[..., None, :]) @ np.swapaxes(eigvec, -1, -2))
+
+
+def cholesky(
+    cov: np.ndarray, *, reg: float = 0.0, name: str = "covariance"
+) -> np.ndarray:
+    """Lower Cholesky factor of stacked SPD matrices, with an optional floor.
+
+    Parameters
+    ----------
+    cov : ndarray of shape (..., D, D)
+        Symmetric positive definite matrices.
+    reg : float, default=0.0
+        Tikhonov term added to the diagonal before factorizing (eq. 2.1.2).
+    name : str, default="covariance"
+        Name used in the error message.
+
+    Returns
+    -------
+    L : ndarray of shape (..., D, D)
+        Lower triangular with ``L @ L^T == cov + reg I``.
+
+    Raises
+    ------
+    ValueError
+        If any matrix is not finite or not positive definite.
+    """
+    cov = np.asarray(cov, dtype=float)
+    if cov.ndim < 2 or cov.shape[-1] != cov.shape[-2]:
+        raise ValueError(
+            f"{name} must have shape (..., D, D) with square last axes; "
+            f"got shape {cov.shape}."
+        )
+    if not np.isfinite(cov).all():
+        raise ValueError(f"{name} contains NaN or infinite values.")
+    if reg:
+        cov = tikhonov(cov, reg)
+    try:
+        chol = np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        raise ValueError(
+            f"{name} is not symmetric positive definite; increase the "
+            "regularization (reg_covar) or check the data for degenerate columns."
+        ) from None
+    if not np.isfinite(chol).all() or (np.diagonal(chol, axis1=-2, axis2=-1) <= 0).any():
+        raise ValueError(f"{name} is not symmetric positive definite.")
+    return chol
+
+
+def inv_cholesky(chol: np.ndarray) -> np.ndarray:
+    """Inverse ``L^{-1}`` of stacked lower-triangular Cholesky factors.
+
+    Parameters
+    ----------
+    chol : ndarray of shape (..., D, D)
+
+    Returns
+    -------
+    ndarray of shape (..., D, D)
+        Lower triangular; ``Sigma^{-1} = L^{-T} L^{-1}``.
+    """
+    d = chol.shape[-1]
+    eye = np.broadcast_to(np.eye(d), chol.shape)
+    return np.tril(np.linalg.solve(chol, eye))
+
+
+def log_det_from_cholesky(chol: np.ndarray) -> np.ndarray:
+    """``log|Sigma|`` from its Cholesky factor, shape ``(...)``."""
+    return 2.0 * np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(axis=-1)
+
+
+def log_pdf_from_inv_cholesky(
+    x: np.ndarray, mean: np.ndarray, inv_chol: np.ndarray, log_det: np.ndarray
+) -> np.ndarray:
+    """Gaussian log-density from a precomputed inverse Cholesky factor (eq. 2.0.3).
+
+    Parameters
+    ----------
+    x : ndarray of shape (..., N, D)
+        Points; the leading axes broadcast with those of ``mean``.
+    mean : ndarray of shape (..., D)
+    inv_chol : ndarray of shape (..., D, D)
+        ``L^{-1}`` where ``Sigma = L L^T``.
+    log_det : ndarray of shape (...)
+        ``log|Sigma|``.
+
+    Returns
+    -------
+    ndarray of shape (..., N)
+    """
+    d = x.shape[-1]
+    diff = x - mean[..., None, :]
+    z = diff @ np.swapaxes(inv_chol, -1, -2)
+    maha = np.einsum("...ni,...ni->...n", z, z)
+    return -0.5 * (maha + log_det[..., None] + d * LOG_2PI)
+
+
+def log_pdf(x: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Gaussian log-density ``log N(x | mean, cov)`` (eq. 2.0.3).
+
+    Parameters
+    ----------
+    x : ndarray of shape (..., N, D)
+    mean : ndarray of shape (..., D)
+    cov : ndarray of shape (..., D, D)
+
+    Returns
+    -------
+    ndarray of shape (..., N)
+    """
+    chol = cholesky(cov)
+    return log_pdf_from_inv_cholesky(
+        np.asarray(x, dtype=float),
+        np.asarray(mean, dtype=float),
+        inv_cholesky(chol),
+        log_det_from_cholesky(chol),
+    )
+
+
+def regression(
+    mean: np.ndarray,
+    cov: np.ndarray,
+    in_idx: np.ndarray,
+    out_idx: np.ndarray,
+    *,
+    reg: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Linear-Gaussian form of conditioning, eq. 3.1.1-3.1.3.
+
+    ``p(x_O | x_I) = N(A x_I + b, S)`` with ``A = Sigma_OI Sigma_I^{-1}``,
+    ``b = mu_O - A mu_I`` and the Schur complement
+    ``S = Sigma_O - Sigma_OI Sigma_I^{-1} Sigma_IO``.
+
+    Parameters
+    ----------
+    mean : ndarray of shape (..., D)
+    cov : ndarray of shape (..., D, D)
+    in_idx, out_idx : sequence of int
+        Disjoint index sets of the conditioning and predicted coordinates.
+    reg : float, default=0.0
+        Tikhonov term added to ``Sigma_I`` before factorizing it.
+
+    Returns
+    -------
+    A : ndarray of shape (..., D_out, D_in)
+    b : ndarray of shape (..., D_out)
+    cond_cov : ndarray of shape (..., D_out, D_out)
+    chol_in : ndarray of shape (..., D_in, D_in)
+        Cholesky factor of the (regularized) input marginal ``Sigma_I``.
+    """
+    in_idx = np.asarray(in_idx, dtype=np.intp)
+    out_idx = np.asarray(out_idx, dtype=np.intp)
+    s_ii = cov[..., in_idx[:, None], in_idx]
+    s_oi = cov[..., out_idx[:, None], in_idx]
+    s_oo = cov[..., out_idx[:, None], out_idx]
+    chol_in = cholesky(s_ii, reg=reg, name="input marginal covariance")
+    inv_l = inv_cholesky(chol_in)
+    # W = Sigma_OI L^{-T}, so A = W L^{-1} and Sigma_OI Sigma_I^{-1} Sigma_IO = W W^T.
+    w = s_oi @ np.swapaxes(inv_l, -1, -2)
+    a = w @ inv_l
+    b = mean[..., out_idx] - np.einsum("...oi,...i->...o", a, mean[..., in_idx])
+    cond_cov = symmetrize(s_oo - w @ np.swapaxes(w, -1, -2))
+    return a, b, cond_cov, chol_in
+
+
+def condition(
+    mean: np.ndarray,
+    cov: np.ndarray,
+    in_idx: np.ndarray,
+    out_idx: np.ndarray,
+    x_in: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Condition Gaussians on observed coordinates (eq. 3.0.3-3.0.4).
+
+    Parameters
+    ----------
+    mean : ndarray of shape (..., D)
+    cov : ndarray of shape (..., D, D)
+    in_idx, out_idx : sequence of int
+    x_in : ndarray of shape (..., N, D_in)
+        Observed values; leading axes broadcast with those of ``mean``.
+
+    Returns
+    -------
+    cond_mean : ndarray of shape (..., N, D_out)
+    cond_cov : ndarray of shape (..., D_out, D_out)
+        The same for every query (the Schur complement does not depend on x_in).
+    """
+    a, b, cond_cov, _ = regression(mean, cov, in_idx, out_idx)
+    cond_mean = x_in @ np.swapaxes(a, -1, -2) + b[..., None, :]
+    return cond_mean, cond_cov
+
+
+def product(
+    means: np.ndarray, covs: np.ndarray, axis: int = -3
+) -> tuple[np.ndarray, np.ndarray]:
+    """Product of Gaussians along one batch axis (eq. 6.0.5-6.0.6).
+
+    ``Sigma = (sum_p Sigma_p^{-1})^{-1}``, ``mu = Sigma sum_p Sigma_p^{-1} mu_p``;
+    the result is the (normalized) Gaussian proportional to the product of the
+    densities.
+
+    Parameters
+    ----------
+    means : ndarray of shape (..., P, ..., D)
+    covs : ndarray of shape (..., P, ..., D, D)
+    axis : int, default=-3
+        Axis of ``covs`` that indexes the factors; the matching axis of ``means`` is
+        ``axis + 1`` when ``axis`` is negative (``axis`` itself when non-negative).
+
+    Returns
+    -------
+    mean : ndarray of shape (..., D)
+    cov : ndarray of shape (..., D, D)
+    """
+    means = np.asarray(means, dtype=float)
+    covs = np.asarray(covs, dtype=float)
+    mean_axis = axis + 1 if axis < 0 else axis
+    chol = cholesky(covs, name="factor covariance")
+    inv_l = inv_cholesky(chol)
+    precisions = np.swapaxes(inv_l, -1, -2) @ inv_l
+    prec_sum = precisions.sum(axis=axis)
+    info = np.einsum("...ij,...j->...i", precisions, means).sum(axis=mean_axis)
+    chol_sum = cholesky(prec_sum, name="summed precision")
+    inv_sum = inv_cholesky(chol_sum)
+    cov = np.swapaxes(inv_sum, -1, -2) @ inv_sum
+    mean = np.einsum("...ij,...j->...i", cov, info)
+    return mean, symmetrize(cov)
+
+
+def affine(
+    mean: np.ndarray, cov: np.ndarray, a: np.ndarray, b: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Push ``N(mean, cov)`` through ``x -> A x + b`` (eq. 6.0.1).
+
+    Parameters
+    ----------
+    mean : ndarray of shape (..., D)
+    cov : ndarray of shape (..., D, D)
+    a : ndarray of shape (..., E, D)
+    b : ndarray of shape (..., E)
+
+    Returns
+    -------
+    mean : ndarray of shape (..., E)
+    cov : ndarray of shape (..., E, E)
+    """
+    new_mean = np.einsum("...ed,...d->...e", a, mean) + b
+    new_cov = symmetrize(a @ cov @ np.swapaxes(a, -1, -2))
+    return new_mean, new_cov
