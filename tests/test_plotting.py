@@ -391,7 +391,10 @@ def test_stiffness_ellipse_is_the_image_of_the_unit_circle():
             ),
             "scale",
         ),
-        (lambda ax: plotting.ellipse_points([0, 0], [[np.inf, 0.0], [0.0, 1.0]]), "finite"),
+        (
+            lambda ax: plotting.ellipse_points([0, 0], [[np.inf, 0.0], [0.0, 1.0]]),
+            "finite",
+        ),
     ],
 )
 def test_bad_input_raises_value_error_naming_the_problem(call, match):
