@@ -78,7 +78,8 @@ def log_pdf(
     inv_chol, log_det_inner = _inner_factor(loadings, noise_var)
     inv_sqrt = 1.0 / np.sqrt(noise_var)
     # Whitened residuals Psi^{-1/2} (y - mu), shape (K, N, D).
-    white = (x[None, :, :] - means[:, None, :]) * inv_sqrt[:, None, :]
+    white = x[None, :, :] - means[:, None, :]
+    white *= inv_sqrt[:, None, :]  # in place: a temporary here costs 4x the time
     w = loadings * inv_sqrt[..., None]
     # Woodbury: (y-mu)^T Sigma^{-1} (y-mu) = |r|^2 - |L^{-1} W^T r|^2, r whitened.
     proj = (white @ w) @ np.swapaxes(inv_chol, -1, -2)

@@ -30,13 +30,24 @@ every array, never a Python loop.
 
 from __future__ import annotations
 
-import numpy as np
+from typing import NamedTuple
 
-from .. import _gauss
+import numpy as np
+from sklearn.utils.validation import check_is_fitted
+
+from .. import _gauss, _gmr
+from .._validation import check_array_finite, check_int, fast_rows
+from ._em import ConditionalMixture
+from ._gmm import GMM
 
 __all__ = [
+    "WrappedGMM",
+    "WrappedGMRTerms",
     "check_period",
     "circular_mean",
+    "gmr_conditional",
+    "gmr_moments",
+    "gmr_terms",
     "lattice",
     "m_step",
     "wrap",
@@ -338,3 +349,479 @@ def _constrain(scatter: np.ndarray, nk: np.ndarray, covariance_type: str) -> np.
     if covariance_type == "spherical":
         diag = np.repeat(diag.mean(axis=1, keepdims=True), d, axis=1)
     return diag[:, :, None] * np.eye(d)
+
+
+# ---------------------------------------------------------------- wrapped GMR
+class WrappedGMRTerms(NamedTuple):
+    """What wrapped GMR needs about one fitted mixture and one column split.
+
+    Attributes
+    ----------
+    gmr : skpbd._gmr.GMRTerms
+        The per-component regressions (eq. 3.1.17-3.1.18) and input marginals.
+    mean_out : ndarray of shape (K, D_out)
+        ``mu_i^O``.
+    period_in : ndarray of shape (D_in,)
+    period_out : ndarray of shape (D_out,)
+    offsets_in : ndarray of shape (M_in, D_in)
+        The lattice restricted to the input columns.
+    """
+
+    gmr: _gmr.GMRTerms
+    mean_out: np.ndarray
+    period_in: np.ndarray
+    period_out: np.ndarray
+    offsets_in: np.ndarray
+
+
+def gmr_terms(
+    weights: np.ndarray,
+    means: np.ndarray,
+    covariances: np.ndarray,
+    period: np.ndarray,
+    n_tiles: int,
+    in_idx,
+    out_idx,
+) -> WrappedGMRTerms:
+    """Precompute wrapped GMR for the split ``in_idx -> out_idx``.
+
+    Parameters
+    ----------
+    weights : ndarray of shape (K,)
+    means : ndarray of shape (K, D)
+    covariances : ndarray of shape (K, D, D)
+    period : ndarray of shape (D,)
+    n_tiles : int
+    in_idx, out_idx : sequence of int
+
+    Returns
+    -------
+    WrappedGMRTerms
+    """
+    in_idx = np.asarray(in_idx, dtype=np.intp)
+    out_idx = np.asarray(out_idx, dtype=np.intp)
+    return WrappedGMRTerms(
+        gmr=_gmr.precompute(weights, means, covariances, in_idx, out_idx),
+        mean_out=np.ascontiguousarray(means[:, out_idx]),
+        period_in=period[in_idx],
+        period_out=period[out_idx],
+        offsets_in=lattice(period[in_idx], n_tiles),
+    )
+
+
+def gmr_conditional(
+    terms: WrappedGMRTerms, x_in: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Conditional mixture of wrapped GMR over components and input offsets.
+
+    Weights ``h_{t,m,i}`` and means
+    ``mu_i^O + Sigma_i^OI (Sigma_i^I)^{-1} (xi^I - v_m - mu_i^I)`` of eq. 3.2.1, the
+    images taken around each component's input mean. The weights are normalized
+    over ``m`` and ``i`` together (as printed, over ``i`` only, they would sum to
+    ``M`` over the lattice; DESIGN.md erratum).
+
+    Parameters
+    ----------
+    terms : WrappedGMRTerms
+    x_in : ndarray of shape (N, D_in)
+
+    Returns
+    -------
+    weights : ndarray of shape (N, K * M_in)
+        Component-major: column ``i * M_in + m``. Rows sum to one.
+    means : ndarray of shape (N, K * M_in, D_out)
+        In the unwrapped chart of each component: periodic outputs are not
+        reduced to one period.
+    """
+    g = terms.gmr
+    k, d_in = g.mean_in.shape
+    n, m = x_in.shape[0], terms.offsets_in.shape[0]
+    x_in = wrap(x_in, terms.period_in)
+    diff = _images(x_in, g.mean_in, terms.period_in, terms.offsets_in)  # (K,N,M,Din)
+    log_p = _gauss.log_pdf_from_inv_cholesky(
+        diff.reshape(k, n * m, d_in), np.zeros((k, d_in)), g.inv_chol_in, g.log_det_in
+    )
+    log_p = (log_p + g.log_weights[:, None]).reshape(k, n, m)
+    log_p = np.moveaxis(log_p, 1, 0).reshape(n, k * m)
+    peak = log_p.max(axis=1, keepdims=True)
+    h = np.exp(log_p - peak)
+    h /= h.sum(axis=1, keepdims=True)
+    means = terms.mean_out[:, None, None, :] + np.einsum(
+        "koi,knmi->knmo", g.slope, diff
+    )
+    return h, np.moveaxis(means, 1, 0).reshape(n, k * m, -1)
+
+
+def gmr_moments(
+    terms: WrappedGMRTerms, x_in: np.ndarray, return_cov: bool = True
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Moment-matched wrapped GMR (eq. 3.2.1 and its covariance).
+
+    Non-periodic outputs get the weighted mean of eq. 3.2.1. Periodic outputs get
+    the weighted *circular* mean of the component predictions (see
+    :func:`circular_mean`), inside one period: two predictions just above 0 and
+    just below ``r`` average to about 0, not ``r / 2``.
+
+    The covariance is the law of total covariance taken in the local chart around
+    the returned mean: ``sum h Sigma_i^O + sum h d d^T`` with the deviations
+    ``d = wrap(mu_{m,i}^O - mean)`` reduced to ``[-r/2, r/2]`` on periodic outputs.
+    It is the covariance of the unwrapped (tangent) displacement from the mean,
+    meaningful while its standard deviations are small compared with the period;
+    it is not a circular variance and does not saturate at the uniform
+    distribution.
+
+    Parameters
+    ----------
+    terms : WrappedGMRTerms
+    x_in : ndarray of shape (N, D_in)
+    return_cov : bool, default=True
+
+    Returns
+    -------
+    mean : ndarray of shape (N, D_out)
+    cov : ndarray of shape (N, D_out, D_out) or None
+    """
+    h, mu = gmr_conditional(terms, x_in)
+    mean = circular_mean(mu, h, terms.period_out, axis=1)
+    if not return_cov:
+        return mean, None
+    n, km, d_out = mu.shape
+    k = terms.gmr.cond_cov.shape[0]
+    h_k = h.reshape(n, k, km // k).sum(axis=2)
+    within = (h_k @ terms.gmr.cond_cov.reshape(k, d_out * d_out)).reshape(
+        n, d_out, d_out
+    )
+    dev = wrap_signed(mu - mean[:, None, :], terms.period_out)
+    between = np.einsum("nko,nkp->nop", dev * h[:, :, None], dev)
+    return mean, _gauss.symmetrize(within + between)
+
+
+# ------------------------------------------------------------------- estimator
+class WrappedGMM(GMM):
+    """Gaussian mixture model for data with periodic columns (report §2.3, §3.2).
+
+    Each component is a wrapped normal on the periodic columns of ``[X, y]``: the
+    Gaussian replicated on a lattice of period offsets (eq. 2.3.1-2.3.4). EM
+    (eq. 2.3.5-2.3.8) normalizes the responsibilities over the lattice offsets
+    and the components together (DESIGN.md erratum) and keeps the means inside
+    one period. ``predict`` is wrapped GMR (eq. 3.2.1): a periodic input such as
+    a gait phase drives the outputs without a jump where the phase wraps, and
+    periodic outputs are averaged on the circle.
+
+    With no periodic column (``period=None``), every computation is that of
+    :class:`~skpbd.mixture.GMM`, whose results it then reproduces exactly.
+
+    Parameters
+    ----------
+    n_components : int, default=1
+        Number of wrapped Gaussians K.
+    period : None, float or sequence of (float or None), default=None
+        Period ``r_j`` of each column of the joint data ``[X, y]`` (inputs first,
+        then outputs). ``None`` or ``0`` marks a column as not periodic; a scalar
+        makes every column periodic with that period; a sequence must have one
+        entry per column. Values of a periodic column are taken modulo its period
+        (data in ``[-pi, pi)`` and in ``[0, 2 pi)`` are the same data).
+    n_tiles : int, default=1
+        ``u`` of eq. 2.3.1: neighbouring periods summed on each side of the nearest
+        image, for every periodic column; the lattice has
+        ``(2 n_tiles + 1) ** n_periodic`` offsets. The nearest image is always
+        used, so ``n_tiles=0`` is still periodic (the "nearest image"
+        approximation); 1 or 2 suffice when the component standard deviations are
+        below about a quarter of the period.
+    covariance_type, reg_covar, eigenvalue_floor, max_iter, tol, n_init, \
+init_params, init_column, weights_init, means_init, precisions_init, \
+random_state, warm_start, verbose, verbose_interval
+        As in :class:`~skpbd.mixture.GMM`. The ``'kmeans'`` and ``'k-means++'``
+        initializations cluster periodic columns through their embedding on a
+        circle of the same circumference, so clusters that straddle the wrap stay
+        whole; ``means_init`` is wrapped into one period.
+
+    Attributes
+    ----------
+    weights_ : ndarray of shape (K,)
+    means_ : ndarray of shape (K, D)
+        Periodic columns in ``[0, r_j)``.
+    covariances_ : ndarray of shape (K, D, D)
+        Covariances of the Gaussians before wrapping.
+    precisions_, precisions_cholesky_ : ndarray of shape (K, D, D)
+    period_ : ndarray of shape (D,)
+        Validated periods, ``0.0`` for non-periodic columns.
+    lattice_ : ndarray of shape (M, D)
+        Offsets ``v_m`` of eq. 2.3.2, relative to the nearest image.
+    converged_, n_iter_, lower_bound_, n_features_in_, feature_names_in_, \
+n_outputs_
+        As in :class:`~skpbd.mixture.GMM`.
+
+    Notes
+    -----
+    Departures from the report, each checked numerically in the tests:
+
+    * the responsibilities of eq. 2.3.5 and the GMR weights of eq. 3.2.1
+      normalize over offsets and components together;
+    * the lattice is centred on the nearest image of every component mean, so
+      the truncated density is exactly periodic in the data and the means (see
+      the module docstring); with enough tiles it integrates to 1 over one period;
+    * periodic outputs of GMR are averaged on the circle (eq. 3.2.1 as printed
+      averages them linearly).
+
+    ``sample`` wraps the Gaussian draws into one period, which samples the exact
+    (untruncated) wrapped mixture.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.mixture import WrappedGMM
+    >>> phase = np.linspace(0, 2 * np.pi, 300, endpoint=False)[:, None]
+    >>> y = np.c_[np.sin(phase[:, 0]), np.cos(2 * phase[:, 0])]
+    >>> model = WrappedGMM(8, period=[2 * np.pi, None, None], random_state=0)
+    >>> mean = model.fit(phase, y).predict(np.array([[0.0], [2 * np.pi - 1e-9]]))
+    >>> bool(np.abs(mean[0] - mean[1]).max() < 1e-6)
+    True
+    """
+
+    def __init__(
+        self,
+        n_components=1,
+        *,
+        period=None,
+        n_tiles=1,
+        covariance_type="full",
+        reg_covar=1e-6,
+        eigenvalue_floor=None,
+        max_iter=100,
+        tol=1e-3,
+        n_init=1,
+        init_params="kmeans",
+        init_column=0,
+        weights_init=None,
+        means_init=None,
+        precisions_init=None,
+        random_state=None,
+        warm_start=False,
+        verbose=0,
+        verbose_interval=10,
+    ):
+        super().__init__(
+            n_components,
+            covariance_type=covariance_type,
+            reg_covar=reg_covar,
+            eigenvalue_floor=eigenvalue_floor,
+            max_iter=max_iter,
+            tol=tol,
+            n_init=n_init,
+            init_params=init_params,
+            init_column=init_column,
+            weights_init=weights_init,
+            means_init=means_init,
+            precisions_init=precisions_init,
+            random_state=random_state,
+            warm_start=warm_start,
+            verbose=verbose,
+            verbose_interval=verbose_interval,
+        )
+        self.period = period
+        self.n_tiles = n_tiles
+
+    # ----------------------------------------------------------------- hooks
+    @property
+    def _periodic(self) -> bool:
+        return bool((self.period_ > 0).any())
+
+    def _check_model_params(self, Z):
+        super()._check_model_params(Z)
+        self.period_ = check_period(self.period, Z.shape[1])
+        self._n_tiles = check_int(self.n_tiles, "n_tiles", low=0)
+        self.lattice_ = lattice(self.period_, self._n_tiles)
+
+    def _em_data(self, Z):
+        return wrap(Z, self.period_) if self._periodic else super()._em_data(Z)
+
+    def _init_matrix(self, Z) -> np.ndarray:
+        """Periodic columns as points on a circle of circumference ``r``."""
+        periodic = self.period_ > 0
+        if not periodic.any():
+            return Z
+        r = self.period_[periodic]
+        theta = (2.0 * np.pi / r) * Z[:, periodic]
+        radius = r / (2.0 * np.pi)
+        circle = np.hstack([radius * np.cos(theta), radius * np.sin(theta)])
+        return np.hstack([Z[:, ~periodic], circle])
+
+    def _init_from_resp(self, data, resp) -> None:
+        if not self._periodic:
+            super()._init_from_resp(data, resp)
+            return
+        # Images around each cluster's circular mean, so a cluster that straddles
+        # the wrap is not averaged to the middle of the period.
+        nk = resp.sum(axis=0) + _EPS_NK
+        weights = (resp / nk).T  # (K, N), columns sum to one
+        values = np.broadcast_to(data, (resp.shape[1],) + data.shape)
+        ref = circular_mean(values, weights, self.period_, axis=1)
+        zero = np.zeros((1, data.shape[1]))
+        self._update(data, resp[:, None, :], ref, zero)
+
+    def _apply_user_init(self) -> None:
+        super()._apply_user_init()
+        if self._periodic:
+            self.means_ = wrap(self.means_, self.period_)
+
+    def _m_step(self, data, resp):
+        """M-step, eq. 2.3.6-2.3.8, on the images weighted by the last E-step."""
+        if not self._periodic:
+            super()._m_step(data, resp)
+            return
+        self._update(data, resp, self.means_, self.lattice_)
+
+    def _update(self, data, resp, ref, offsets) -> None:
+        weights, means, cov = m_step(
+            data, resp, ref, self.period_, offsets, self.reg_covar, self.covariance_type
+        )
+        if self.eigenvalue_floor is not None:
+            cov = _gauss.eigenvalue_floor(cov, self.eigenvalue_floor)
+        self.weights_ = weights
+        self.means_ = means
+        self._set_covariances(cov)
+
+    def _weighted_log_prob(self, data):
+        """Summands of eq. 2.3.3-2.3.4, shape (N, M, K) (or (N, K) if not periodic)."""
+        if not self._periodic:
+            return super()._weighted_log_prob(data)
+        u = self.precisions_cholesky_  # U = L^{-T}
+        log_det = -2.0 * np.log(np.diagonal(u, axis1=1, axis2=2)).sum(axis=1)
+        return wrapped_log_prob(
+            data,
+            self.weights_,
+            self.means_,
+            np.swapaxes(u, -1, -2),
+            log_det,
+            self.period_,
+            self.lattice_,
+        )
+
+    # ------------------------------------------------------------ generating
+    def sample(self, n_samples: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """Draw samples of ``[X, y]``, periodic columns wrapped into one period.
+
+        Parameters
+        ----------
+        n_samples : int, default=1
+
+        Returns
+        -------
+        Z : ndarray of shape (n_samples, n_features + n_outputs)
+        labels : ndarray of shape (n_samples,)
+        """
+        Z, labels = super().sample(n_samples)
+        return wrap(Z, self.period_), labels
+
+    # ------------------------------------------------------------ regression
+    def _after_fit(self) -> None:
+        super()._after_fit()
+        self._wrapped_terms_ = None
+        if self.n_outputs_ and self._periodic:
+            n_in = self.n_features_in_
+            self._wrapped_terms_ = self._wrapped_gmr_terms(
+                np.arange(n_in), np.arange(n_in, self._n_joint)
+            )
+
+    def _wrapped_gmr_terms(self, in_idx, out_idx) -> WrappedGMRTerms:
+        return gmr_terms(
+            self.weights_,
+            self.means_,
+            self.covariances_,
+            self.period_,
+            self._n_tiles,
+            in_idx,
+            out_idx,
+        )
+
+    def predict(self, X, return_cov: bool = False):
+        """Wrapped GMR: conditional mean of ``y`` given ``X`` (eq. 3.2.1).
+
+        Periodic outputs are returned inside one period, averaged on the circle;
+        the covariance is then that of the unwrapped displacement from the
+        returned mean (see :func:`gmr_moments`).
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+        return_cov : bool, default=False
+
+        Returns
+        -------
+        mean : ndarray of shape (N,) or (N, n_outputs)
+        cov : ndarray of shape (N, n_outputs, n_outputs)
+            Only when ``return_cov`` is True.
+        """
+        if getattr(self, "_wrapped_terms_", None) is None:
+            return super().predict(X, return_cov)
+        X = fast_rows(self, X, self.n_features_in_)
+        mean, cov = gmr_moments(self._wrapped_terms_, X, return_cov)
+        if self._y_ndim == 1:
+            mean = mean[:, 0]
+        return (mean, cov) if return_cov else mean
+
+    def predict_proba(self, X) -> np.ndarray:
+        """Posterior probability of each component, summed over the lattice.
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+
+        Returns
+        -------
+        ndarray of shape (N, K)
+        """
+        if getattr(self, "_wrapped_terms_", None) is None:
+            return super().predict_proba(X)
+        X = fast_rows(self, X, self.n_features_in_)
+        h, _ = gmr_conditional(self._wrapped_terms_, X)
+        return h.reshape(len(X), self.n_components, -1).sum(axis=2)
+
+    def condition(self, X_in, in_features, out_features=None) -> ConditionalMixture:
+        """Condition the fitted wrapped density on any of its columns.
+
+        Parameters
+        ----------
+        X_in : array-like of shape (N, len(in_features))
+        in_features : sequence of int or str
+        out_features : sequence of int or str, default=None
+
+        Returns
+        -------
+        ConditionalMixture
+            With ``K * M_in`` components, one per component and input offset
+            (column ``i * M_in + m``); their means are in each component's
+            unwrapped chart, while ``mean`` and ``covariance`` are those of
+            :meth:`predict`.
+        """
+        check_is_fitted(self)
+        if not self._periodic:
+            return super().condition(X_in, in_features, out_features)
+        in_idx, out_idx, X_in = self._condition_args(X_in, in_features, out_features)
+        terms = self._wrapped_gmr_terms(in_idx, out_idx)
+        weights, means = gmr_conditional(terms, X_in)
+        mean, cov = gmr_moments(terms, X_in, return_cov=True)
+        covs = np.repeat(terms.gmr.cond_cov, terms.offsets_in.shape[0], axis=0)
+        return ConditionalMixture(weights, means, covs, mean, cov)
+
+    def _condition_args(self, X_in, in_features, out_features):
+        """Resolved column indices and validated queries for :meth:`condition`."""
+        in_idx = self._resolve_columns(in_features, "in_features")
+        if out_features is None:
+            out_idx = np.setdiff1d(np.arange(self._n_joint), in_idx)
+        else:
+            out_idx = self._resolve_columns(out_features, "out_features")
+        if np.intersect1d(in_idx, out_idx).size or out_idx.size == 0:
+            raise ValueError(
+                "in_features and out_features must be disjoint and out_features "
+                "must not be empty."
+            )
+        X_in = check_array_finite(X_in, "X_in")
+        if X_in.ndim == 1 and len(in_idx) == 1:
+            X_in = X_in[:, None]
+        if X_in.ndim != 2 or X_in.shape[1] != len(in_idx):
+            raise ValueError(
+                f"X_in must have shape (N, {len(in_idx)}); got {X_in.shape}."
+            )
+        return in_idx, out_idx, X_in

@@ -1,0 +1,285 @@
+"""Gaussian mixture regression: conditioning a mixture on any set of columns.
+
+The per-component regressions (eq. 3.1.1-3.1.3) are computed once per model and
+split by :func:`precompute`; queries then only cost the input weights and a few
+batched products:
+
+* log-domain input weights ``log h_i(x)`` (eq. 3.0.5), normalized with a
+  log-sum-exp so that a query far from every component still gets finite weights;
+* component means ``mu_i^O(x) = A_i x + b_i`` (eq. 3.0.3) and covariances
+  ``Sigma_i^O`` (eq. 3.0.4);
+* the moment-matched mean (eq. 3.0.8) and covariance (eq. 3.0.14), the latter in
+  the centred form of the law of total covariance,
+  ``sum_i h_i Sigma_i^O + sum_i h_i (mu_i^O - mu)(mu_i^O - mu)^T``, which equals
+  eq. 3.0.14 algebraically but does not subtract two large numbers.
+
+Terms may carry a leading query axis ``(N, K, ...)`` (one mixture per query, as in
+the task-parameterized model with moving frames); queries are then matched to the
+mixtures row by row.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from . import _gauss
+
+__all__ = ["GMRTerms", "conditional_mixture", "log_input_weights", "moments", "precompute"]
+
+
+class GMRTerms(NamedTuple):
+    """Everything GMR needs about one mixture and one input/output split.
+
+    Shapes are given without the optional leading query axis ``N``.
+
+    Attributes
+    ----------
+    log_weights : ndarray of shape (K,)
+    mean_in : ndarray of shape (K, D_in)
+    inv_chol_in : ndarray of shape (K, D_in, D_in)
+        Inverse Cholesky factor of the input marginals ``Sigma_i^I``.
+    log_det_in : ndarray of shape (K,)
+    slope : ndarray of shape (K, D_out, D_in)
+        ``A_i = Sigma_i^OI (Sigma_i^I)^{-1}`` (eq. 3.1.17).
+    offset : ndarray of shape (K, D_out)
+        ``b_i = mu_i^O - A_i mu_i^I`` (eq. 3.1.18).
+    cond_cov : ndarray of shape (K, D_out, D_out)
+        Schur complements (eq. 3.0.4).
+    """
+
+    log_weights: np.ndarray
+    mean_in: np.ndarray
+    inv_chol_in: np.ndarray
+    log_det_in: np.ndarray
+    slope: np.ndarray
+    offset: np.ndarray
+    cond_cov: np.ndarray
+
+
+def precompute(
+    weights: np.ndarray,
+    means: np.ndarray,
+    covariances: np.ndarray,
+    in_idx,
+    out_idx,
+) -> GMRTerms:
+    """Precompute the GMR terms of a mixture for one input/output split.
+
+    Parameters
+    ----------
+    weights : ndarray of shape (..., K)
+    means : ndarray of shape (..., K, D)
+    covariances : ndarray of shape (..., K, D, D)
+    in_idx, out_idx : sequence of int
+        Disjoint column indices of the inputs and outputs.
+
+    Returns
+    -------
+    GMRTerms
+    """
+    in_idx = np.asarray(in_idx, dtype=np.intp)
+    out_idx = np.asarray(out_idx, dtype=np.intp)
+    slope, offset, cond_cov, chol_in = _gauss.regression(
+        means, covariances, in_idx, out_idx
+    )
+    with np.errstate(divide="ignore"):
+        log_weights = np.log(weights)
+    return GMRTerms(
+        log_weights=log_weights,
+        mean_in=np.ascontiguousarray(means[..., in_idx]),
+        inv_chol_in=_gauss.inv_cholesky(chol_in),
+        log_det_in=_gauss.log_det_from_cholesky(chol_in),
+        slope=slope,
+        offset=offset,
+        cond_cov=cond_cov,
+    )
+
+
+def _per_query(terms: GMRTerms) -> bool:
+    return terms.mean_in.ndim == 3
+
+
+def _log_joint_t(terms: GMRTerms, x_in: np.ndarray) -> np.ndarray:
+    """``log pi_i + log N(x | mu_i^I, Sigma_i^I)`` with the query axis last, (K, N).
+
+    One matrix product gives every component's whitened input,
+    ``L_i^{-1} x - L_i^{-1} mu_i^I``.
+    """
+    n, d_in = x_in.shape
+    inv_l = terms.inv_chol_in
+    if _per_query(terms):
+        diff = x_in[:, None, :] - terms.mean_in  # (N, K, D_in)
+        z = np.einsum("nkij,nkj->nki", inv_l, diff)
+        maha = np.einsum("nki,nki->kn", z, z)
+        log_det = terms.log_det_in.T
+        log_w = terms.log_weights.T
+    else:
+        k = inv_l.shape[0]
+        proj = inv_l.reshape(k * d_in, d_in) @ x_in.T  # (K * D_in, N)
+        proj -= np.einsum("kij,kj->ki", inv_l, terms.mean_in).reshape(-1, 1)
+        np.square(proj, out=proj)
+        maha = np.add.reduce(proj.reshape(k, d_in, n), axis=1)
+        log_det = terms.log_det_in[:, None]
+        log_w = terms.log_weights[:, None]
+    return log_w - 0.5 * (maha + log_det + d_in * _gauss.LOG_2PI)
+
+
+def _normalize_t(log_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normalize (K, N) log-weights over components, in the log domain."""
+    peak = log_p.max(axis=0)
+    # A query far from every component still has a finite peak; all -inf only
+    # happens for zero-weight mixtures, which the estimators never produce.
+    peak = np.where(np.isfinite(peak), peak, 0.0)
+    total = np.log(np.exp(log_p - peak).sum(axis=0)) + peak
+    return log_p - total, total
+
+
+def log_input_weights(terms: GMRTerms, x_in: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normalized log input weights ``log h_i(x)`` (eq. 3.0.5).
+
+    Parameters
+    ----------
+    terms : GMRTerms
+    x_in : ndarray of shape (N, D_in)
+
+    Returns
+    -------
+    log_h : ndarray of shape (N, K)
+        Rows sum to one in the linear domain.
+    log_marginal : ndarray of shape (N,)
+        ``log p(x_in)`` under the input marginal of the mixture.
+    """
+    log_h, total = _normalize_t(_log_joint_t(terms, x_in))
+    return log_h.T, total
+
+
+def _component_means_t(terms: GMRTerms, x_in: np.ndarray) -> np.ndarray:
+    """``mu_i^O(x) = A_i x + b_i`` (eq. 3.0.3) with the query axis last, (K, D_out, N)."""
+    if _per_query(terms):
+        mu = np.einsum("nkoi,ni->nko", terms.slope, x_in) + terms.offset
+        return np.moveaxis(mu, 0, -1)
+    k, d_out, d_in = terms.slope.shape
+    mu = terms.slope.reshape(k * d_out, d_in) @ x_in.T
+    mu += terms.offset.reshape(-1, 1)
+    return mu.reshape(k, d_out, -1)
+
+
+def conditional_mixture(
+    terms: GMRTerms, x_in: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The full conditional mixture ``p(x_O | x_I)`` (eq. 3.0.7).
+
+    Returns
+    -------
+    weights : ndarray of shape (N, K)
+    means : ndarray of shape (N, K, D_out)
+    covariances : ndarray of shape (K, D_out, D_out) or (N, K, D_out, D_out)
+        The Schur complements; they do not depend on the query unless the terms
+        carry a query axis.
+    """
+    log_h, _ = _normalize_t(_log_joint_t(terms, x_in))
+    means = np.moveaxis(_component_means_t(terms, x_in), -1, 0)
+    return np.exp(log_h).T, means, terms.cond_cov
+
+
+def moments(
+    terms: GMRTerms, x_in: np.ndarray, return_cov: bool = True
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Moment-matched GMR mean (eq. 3.0.8) and covariance (eq. 3.0.14).
+
+    Parameters
+    ----------
+    terms : GMRTerms
+    x_in : ndarray of shape (N, D_in)
+    return_cov : bool, default=True
+
+    Returns
+    -------
+    mean : ndarray of shape (N, D_out)
+    cov : ndarray of shape (N, D_out, D_out) or None
+    """
+    log_h, _ = _normalize_t(_log_joint_t(terms, x_in))
+    h = np.exp(log_h)  # (K, N)
+    mu = _component_means_t(terms, x_in)  # (K, D_out, N)
+    k, d_out, n = mu.shape
+    mean = np.add.reduce(h[:, None, :] * mu, axis=0)  # (D_out, N)
+    if not return_cov:
+        return mean.T, None
+    cond_cov = terms.cond_cov
+    if cond_cov.ndim == 3:
+        within = cond_cov.reshape(k, d_out * d_out).T @ h  # (D_out^2, N)
+    else:
+        within = np.einsum("kn,nkq->qn", h, cond_cov.reshape(n, k, d_out * d_out))
+    dev = mu - mean
+    weighted = dev * h[:, None, :]
+    between = np.add.reduce(weighted[:, :, None, :] * dev[:, None, :, :], axis=0)
+    cov = within.reshape(d_out, d_out, n) + between
+    return mean.T, np.ascontiguousarray(_gauss.symmetrize(np.moveaxis(cov, -1, 0)))
+
+
+class RowTerms(NamedTuple):
+    """GMR terms flattened for one query at a time (the online fast lane).
+
+    Attributes
+    ----------
+    whiten : ndarray of shape (K * D_in, D_in)
+        Stacked ``L_i^{-1}``.
+    whitened_mean : ndarray of shape (K * D_in,)
+        Stacked ``L_i^{-1} mu_i^I``.
+    log_const : ndarray of shape (K,)
+        ``log pi_i - (log|Sigma_i^I| + D_in log 2 pi) / 2``.
+    slope : ndarray of shape (K * D_out, D_in)
+    offset : ndarray of shape (K * D_out,)
+    cond_cov : ndarray of shape (K, D_out * D_out)
+    """
+
+    whiten: np.ndarray
+    whitened_mean: np.ndarray
+    log_const: np.ndarray
+    slope: np.ndarray
+    offset: np.ndarray
+    cond_cov: np.ndarray
+
+
+def row_terms(terms: GMRTerms) -> RowTerms:
+    """Flatten mixture-level GMR terms for :func:`moments_row`."""
+    k, d_out, d_in = terms.slope.shape
+    return RowTerms(
+        whiten=terms.inv_chol_in.reshape(k * d_in, d_in),
+        whitened_mean=np.einsum("kij,kj->ki", terms.inv_chol_in, terms.mean_in).ravel(),
+        log_const=terms.log_weights - 0.5 * (terms.log_det_in + d_in * _gauss.LOG_2PI),
+        slope=terms.slope.reshape(k * d_out, d_in),
+        offset=terms.offset.ravel(),
+        cond_cov=terms.cond_cov.reshape(k, d_out * d_out),
+    )
+
+
+def moments_row(rt: RowTerms, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """GMR mean and covariance for one query, the same formulas as :func:`moments`.
+
+    Written for the smallest number of numpy calls: a robot calls it once per
+    control tick.
+
+    Parameters
+    ----------
+    rt : RowTerms
+    x : ndarray of shape (D_in,)
+
+    Returns
+    -------
+    mean : ndarray of shape (D_out,)
+    cov : ndarray of shape (D_out, D_out)
+    """
+    k = rt.log_const.shape[0]
+    z = rt.whiten @ x - rt.whitened_mean
+    z *= z
+    log_p = rt.log_const - 0.5 * z.reshape(k, -1).sum(axis=1)
+    h = np.exp(log_p - log_p.max())
+    h /= h.sum()
+    mu = (rt.slope @ x + rt.offset).reshape(k, -1)
+    mean = h @ mu
+    dev = mu - mean
+    cov = (h @ rt.cond_cov).reshape(len(mean), -1) + (dev.T * h) @ dev
+    return mean, cov

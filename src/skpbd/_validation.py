@@ -1,0 +1,86 @@
+"""Argument checks shared by the estimators, and the one-row fast lane."""
+
+from __future__ import annotations
+
+from numbers import Integral, Real
+
+import numpy as np
+from sklearn.utils.validation import validate_data
+
+
+def check_int(value, name: str, *, low: int | None = None, high: int | None = None) -> int:
+    """Return ``value`` as int or raise ValueError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        raise ValueError(f"{name} must be an integer; got {value!r}.")
+    if low is not None and value < low:
+        raise ValueError(f"{name} must be >= {low}; got {value}.")
+    if high is not None and value > high:
+        raise ValueError(f"{name} must be <= {high}; got {value}.")
+    return int(value)
+
+
+def check_real(
+    value, name: str, *, low: float | None = None, strict: bool = False
+) -> float:
+    """Return ``value`` as a finite float or raise ValueError naming ``name``.
+
+    ``low`` is a lower bound, exclusive when ``strict``.
+    """
+    if isinstance(value, bool) or not isinstance(value, Real) or not np.isfinite(value):
+        raise ValueError(f"{name} must be a finite real number; got {value!r}.")
+    if low is not None and (value <= low if strict else value < low):
+        op = ">" if strict else ">="
+        raise ValueError(f"{name} must be {op} {low}; got {value}.")
+    return float(value)
+
+
+def check_choice(value, name: str, choices) -> str:
+    """Raise ValueError unless ``value`` is one of ``choices``."""
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {sorted(choices)}; got {value!r}.")
+    return value
+
+
+def check_array_finite(arr, name: str, shape: tuple | None = None) -> np.ndarray:
+    """Float array with an optional exact shape, refusing NaN and inf."""
+    arr = np.asarray(arr, dtype=float)
+    if shape is not None and arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}; got {arr.shape}.")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} contains NaN or infinite values.")
+    return arr
+
+
+def fast_rows(estimator, X, n_columns: int) -> np.ndarray:
+    """Validate query rows, with a fast lane for plain float64 arrays.
+
+    Robots query a fitted model once per control tick; scikit-learn's generic
+    validation costs tens of microseconds per call. A C-contiguous float64
+    ``ndarray`` of the right width (or a 1-D row, refused as scikit-learn does)
+    is checked here directly for shape and finiteness; anything else (lists,
+    DataFrames, other dtypes, sparse input) goes through ``validate_data``, which
+    also checks feature names.
+
+    Parameters
+    ----------
+    estimator : fitted estimator
+    X : array-like of shape (N, n_columns)
+    n_columns : int
+        Expected width.
+
+    Returns
+    -------
+    ndarray of shape (N, n_columns), dtype float64
+    """
+    if (
+        type(X) is np.ndarray
+        and X.dtype == np.float64
+        and X.ndim == 2
+        and X.shape[1] == n_columns
+        and X.shape[0] > 0
+        and not hasattr(estimator, "feature_names_in_")
+    ):
+        if not np.isfinite(X).all():
+            raise ValueError("Input X contains NaN or infinity.")
+        return X
+    return validate_data(estimator, X, reset=False, dtype=np.float64)

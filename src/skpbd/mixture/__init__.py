@@ -1,0 +1,6 @@
+"""Mixture models fitted by the shared EM engine, with GMR as ``predict``."""
+
+from ._em import BaseMixture, ConditionalMixture
+from ._gmm import GMM
+
+__all__ = ["GMM", "BaseMixture", "ConditionalMixture"]

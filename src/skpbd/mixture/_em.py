@@ -1,0 +1,547 @@
+"""The one EM engine shared by every mixture model of skpbd.
+
+:class:`BaseMixture` owns everything that does not depend on the form of the
+components: validation, initialization, restarts, the EM loop and its stopping rule,
+scoring, information criteria, sampling, and Gaussian mixture regression (GMR) as
+``predict``/``transform``/``condition``. A model implements the hooks listed in
+``CONTRIBUTING.md``: its weighted component log-likelihoods, its M-step, its
+parameter count and how to save/restore its fitted state.
+
+The loop follows report §2 (eq. 2.0.4-2.0.8): E-step responsibilities from the
+log-domain weighted likelihoods, normalized with a log-sum-exp over every axis but
+the sample axis (so wrapped models normalize over lattice offsets and components
+together), then the model's M-step. It stops when the mean log-likelihood changes
+by less than ``tol``; like ``sklearn.mixture.GaussianMixture``, ``lower_bound_``
+is the mean log-likelihood computed in the last E-step.
+"""
+
+from __future__ import annotations
+
+import warnings
+from time import perf_counter
+from typing import NamedTuple
+
+import numpy as np
+from sklearn.base import BaseEstimator, DensityMixin, TransformerMixin
+from sklearn.cluster import KMeans, kmeans_plusplus
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.utils import check_random_state
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from .. import _gauss, _gmr
+from .._validation import (
+    check_array_finite,
+    check_choice,
+    check_int,
+    check_real,
+    fast_rows,
+)
+
+INIT_METHODS = ("kmeans", "k-means++", "random", "time")
+
+
+class ConditionalMixture(NamedTuple):
+    """A mixture conditioned on observed columns, one per query (eq. 3.0.7).
+
+    Attributes
+    ----------
+    weights : ndarray of shape (N, K)
+        ``h_i(x)`` of eq. 3.0.5; rows sum to one.
+    means : ndarray of shape (N, K, D_out)
+        Component means of eq. 3.0.3.
+    covariances : ndarray of shape (K, D_out, D_out) or (N, K, D_out, D_out)
+        Component covariances of eq. 3.0.4.
+    mean : ndarray of shape (N, D_out)
+        Moment-matched mean, eq. 3.0.8.
+    covariance : ndarray of shape (N, D_out, D_out)
+        Moment-matched covariance, eq. 3.0.14.
+    """
+
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    mean: np.ndarray
+    covariance: np.ndarray
+
+
+def _logsumexp_rows(a: np.ndarray) -> np.ndarray:
+    """``log sum exp`` over every axis but the first, shape (N,)."""
+    flat = a.reshape(a.shape[0], -1)
+    peak = flat.max(axis=1)
+    peak = np.where(np.isfinite(peak), peak, 0.0)
+    return np.log(np.exp(flat - peak[:, None]).sum(axis=1)) + peak
+
+
+class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
+    """Base class of the skpbd mixtures: the EM engine and GMR.
+
+    Not meant to be instantiated; see :class:`skpbd.mixture.GMM`.
+    """
+
+    # ------------------------------------------------------------------ hooks
+    def _check_model_params(self, Z):  # pragma: no cover - every model overrides
+        raise NotImplementedError
+
+    def _m_step(self, data, resp):  # pragma: no cover
+        raise NotImplementedError
+
+    def _weighted_log_prob(self, data):  # pragma: no cover
+        raise NotImplementedError
+
+    def _n_parameters(self) -> int:  # pragma: no cover
+        raise NotImplementedError
+
+    def _get_state(self) -> dict:  # pragma: no cover
+        raise NotImplementedError
+
+    def _set_state(self, state: dict) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def _em_data(self, Z):
+        """What the E- and M-steps receive; models may precompute statistics."""
+        return Z
+
+    def _init_matrix(self, Z) -> np.ndarray:
+        """The 2-D matrix that the clustering initializations partition."""
+        return Z
+
+    def _init_from_resp(self, data, resp) -> None:
+        self._m_step(data, resp)
+
+    def _apply_user_init(self) -> None:
+        """Override the initial parameters with ``weights_init``/``means_init``."""
+        k = self.n_components
+        if self.weights_init is not None:
+            self.weights_ = self._checked_weights_init()
+        if self.means_init is not None:
+            d = self._n_joint
+            self.means_ = check_array_finite(self.means_init, "means_init", (k, d))
+
+    # --------------------------------------------------------------- fitting
+    def _fit_data(self, X, y):
+        """Validate the training data and return the joint matrix ``[X, y]``."""
+        out_names = None
+        if y is not None and hasattr(y, "columns"):
+            out_names = [str(c) for c in y.columns]
+        elif y is not None and getattr(y, "name", None) is not None:
+            out_names = [str(y.name)]
+        if y is None:
+            X = validate_data(self, X, dtype=np.float64, ensure_min_samples=1)
+            self.n_outputs_ = 0
+            self._y_ndim = 0
+            Z = X
+        else:
+            X, y = validate_data(
+                self, X, y, dtype=np.float64, multi_output=True, y_numeric=True
+            )
+            y = np.asarray(y, dtype=np.float64)
+            self._y_ndim = y.ndim
+            y2 = y.reshape(len(y), -1)
+            self.n_outputs_ = y2.shape[1]
+            Z = np.hstack([X, y2])
+        self._n_joint = Z.shape[1]
+        if out_names is None:
+            out_names = [f"y{j}" for j in range(self.n_outputs_)]
+        self._output_names = out_names
+        return Z
+
+    def _check_common_params(self, n_samples: int) -> None:
+        k = check_int(self.n_components, "n_components", low=1)
+        if k > n_samples:
+            raise ValueError(
+                f"n_components={k} must be <= n_samples={n_samples}: every component "
+                "needs data. Use fewer components or more samples."
+            )
+        check_real(self.tol, "tol", low=0.0)
+        check_real(self.reg_covar, "reg_covar", low=0.0)
+        check_int(self.max_iter, "max_iter", low=1)
+        check_int(self.n_init, "n_init", low=1)
+        check_int(self.verbose, "verbose", low=0)
+        check_int(self.verbose_interval, "verbose_interval", low=1)
+        check_choice(self.init_params, "init_params", INIT_METHODS)
+        check_int(self.init_column, "init_column", low=0, high=self._n_joint - 1)
+        if self.weights_init is not None:
+            self._checked_weights_init()
+        if self.means_init is not None:
+            check_array_finite(self.means_init, "means_init", (k, self._n_joint))
+
+    def _checked_weights_init(self) -> np.ndarray:
+        w = check_array_finite(self.weights_init, "weights_init", (self.n_components,))
+        if (w < 0).any() or abs(w.sum() - 1.0) > 1e-6:
+            raise ValueError(
+                "weights_init must be non-negative and sum to 1; "
+                f"got sum {w.sum():.6g}."
+            )
+        return w / w.sum()
+
+    def _initial_resp(self, Z, rng) -> np.ndarray:
+        """Initial responsibilities (N, K) from ``init_params``."""
+        n, k = Z.shape[0], self.n_components
+        resp = np.zeros((n, k))
+        if self.init_params == "time":
+            # Equal split along one column (PbDlib's time-based init), by rank so
+            # that repeated time stamps or uneven sampling never leave a bin empty.
+            order = np.argsort(Z[:, self.init_column], kind="stable")
+            labels = np.empty(n, dtype=np.intp)
+            labels[order] = (np.arange(n) * k) // n
+        elif self.init_params == "random":
+            resp = rng.uniform(size=(n, k))
+            return resp / resp.sum(axis=1, keepdims=True)
+        else:
+            M = self._init_matrix(Z)
+            if self.init_params == "kmeans":
+                labels = KMeans(
+                    n_clusters=k, n_init=1, random_state=rng
+                ).fit(M).labels_
+            else:
+                centers, _ = kmeans_plusplus(M, k, random_state=rng)
+                d2 = ((M[:, None, :] - centers[None, :, :]) ** 2).sum(-1)
+                labels = d2.argmin(axis=1)
+        resp[np.arange(n), labels] = 1.0
+        return resp
+
+    def _e_step(self, data) -> tuple[np.ndarray, np.ndarray]:
+        """Log-normalizer (N,) and responsibilities (eq. 2.0.5, 2.3.5)."""
+        wlp = self._weighted_log_prob(data)
+        log_norm = _logsumexp_rows(wlp)
+        shape = (-1,) + (1,) * (wlp.ndim - 1)
+        return log_norm, np.exp(wlp - log_norm.reshape(shape))
+
+    def _verbose_print(self, level: int, message: str) -> None:
+        if self.verbose >= level:
+            print(message, flush=True)  # verbose-gated
+
+    def fit(self, X, y=None):
+        """Estimate the model parameters with the EM algorithm.
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+            Inputs (for regression) or the whole data (for density estimation).
+        y : array-like of shape (N,) or (N, n_outputs), default=None
+            Outputs. When given, the joint density of ``[X, y]`` is learned and
+            ``predict(X)`` returns ``E[y | X]`` by GMR.
+
+        Returns
+        -------
+        self : object
+        """
+        Z = self._fit_data(X, y)
+        self._check_common_params(Z.shape[0])
+        self._check_model_params(Z)
+        data = self._em_data(Z)
+        resume = self.warm_start and hasattr(self, "converged_")
+        n_init = 1 if resume else self.n_init
+        rng = check_random_state(self.random_state)
+
+        best = (-np.inf, None, 0, False)
+        for init in range(n_init):
+            self._verbose_print(1, f"Initialization {init}")
+            if not resume:
+                self._init_from_resp(data, self._initial_resp(Z, rng))
+                self._apply_user_init()
+            lower_bound, converged, n_iter = -np.inf, False, 0
+            start = perf_counter()
+            for n_iter in range(1, self.max_iter + 1):
+                previous = lower_bound
+                log_norm, resp = self._e_step(data)
+                self._m_step(data, resp)
+                lower_bound = float(log_norm.mean())
+                change = lower_bound - previous
+                if self.verbose and n_iter % self.verbose_interval == 0:
+                    detail = (
+                        f"\t time lapse {perf_counter() - start:.5f}s\t "
+                        f"ll change {change:.5f}"
+                        if self.verbose >= 2
+                        else ""
+                    )
+                    self._verbose_print(1, f"  Iteration {n_iter}{detail}")
+                if abs(change) < self.tol:
+                    converged = True
+                    break
+            self._verbose_print(
+                1,
+                f"Initialization {'converged' if converged else 'did not converge'}."
+                f" time lapse {perf_counter() - start:.5f}s\t lower bound "
+                f"{lower_bound:.5f}",
+            )
+            if best[1] is None or lower_bound > best[0]:
+                best = (lower_bound, self._get_state(), n_iter, converged)
+
+        self.lower_bound_, state, self.n_iter_, self.converged_ = best
+        self._set_state(state)
+        if not self.converged_:
+            warnings.warn(
+                "EM did not converge in the best initialization: increase max_iter "
+                "or tol, try another init_params, or check the data for degenerate "
+                "columns.",
+                ConvergenceWarning,
+                stacklevel=2,
+            )
+        self._after_fit()
+        return self
+
+    def _after_fit(self) -> None:
+        """Precompute the GMR terms for the fitted split (inputs X, outputs y)."""
+        if self.n_outputs_:
+            n_in = self.n_features_in_
+            self._gmr_terms_ = self._gmr_terms(
+                np.arange(n_in), np.arange(n_in, self._n_joint)
+            )
+            self._gmr_row_terms_ = _gmr.row_terms(self._gmr_terms_)
+
+    def _gmr_terms(self, in_idx, out_idx) -> _gmr.GMRTerms:
+        return _gmr.precompute(
+            self.weights_, self.means_, self.covariances_, in_idx, out_idx
+        )
+
+    # --------------------------------------------------------------- scoring
+    def _score_data(self, X, y):
+        check_is_fitted(self)
+        X = validate_data(self, X, reset=False, dtype=np.float64)
+        if not self.n_outputs_:
+            return X
+        if y is None:
+            raise ValueError(
+                "y is required: the model was fitted on the joint data [X, y], so "
+                "its likelihood is that of [X, y]."
+            )
+        y = check_array_finite(y, "y")
+        y2 = y.reshape(len(y), -1) if y.ndim else y.reshape(1, 1)
+        if y2.shape != (X.shape[0], self.n_outputs_):
+            raise ValueError(
+                f"y must have {X.shape[0]} rows (one per row of X) and "
+                f"{self.n_outputs_} output columns; got shape {y.shape}."
+            )
+        return np.hstack([X, y2])
+
+    def score_samples(self, X, y=None) -> np.ndarray:
+        """Log-likelihood of each sample, ``log p([x, y])`` (eq. 2.0.2).
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+        y : array-like of shape (N,) or (N, n_outputs), default=None
+            Required when the model was fitted with outputs; ignored otherwise.
+
+        Returns
+        -------
+        ndarray of shape (N,)
+        """
+        Z = self._score_data(X, y)
+        return _logsumexp_rows(self._weighted_log_prob(self._em_data(Z)))
+
+    def score(self, X, y=None) -> float:
+        """Mean log-likelihood per sample (eq. 2.0.4 divided by N).
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+        y : array-like of shape (N,) or (N, n_outputs), default=None
+            Required when the model was fitted with outputs; ignored otherwise.
+
+        Returns
+        -------
+        float
+        """
+        return float(self.score_samples(X, y).mean())
+
+    def bic(self, X, y=None) -> float:
+        """Bayesian information criterion ``-2 log L + p log N`` (lower is better).
+
+        ``p`` is the model's own number of free parameters.
+        """
+        n = np.shape(X)[0]
+        return -2.0 * self.score(X, y) * n + self._n_parameters() * np.log(n)
+
+    def aic(self, X, y=None) -> float:
+        """Akaike information criterion ``-2 log L + 2 p`` (lower is better)."""
+        n = np.shape(X)[0]
+        return -2.0 * self.score(X, y) * n + 2.0 * self._n_parameters()
+
+    # ------------------------------------------------------------ generating
+    def sample(self, n_samples: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """Draw samples of the joint variable ``[X, y]`` from the fitted mixture.
+
+        Parameters
+        ----------
+        n_samples : int, default=1
+
+        Returns
+        -------
+        Z : ndarray of shape (n_samples, n_features + n_outputs)
+            Samples grouped by component, as in ``GaussianMixture.sample``.
+        labels : ndarray of shape (n_samples,)
+            Component of each sample.
+        """
+        check_is_fitted(self)
+        n_samples = check_int(n_samples, "n_samples", low=1)
+        rng = check_random_state(self.random_state)
+        counts = rng.multinomial(n_samples, self.weights_)
+        labels = np.repeat(np.arange(self.n_components), counts)
+        chol = _gauss.cholesky(self.covariances_)
+        noise = rng.standard_normal((n_samples, self.means_.shape[1]))
+        Z = self.means_[labels] + np.einsum("nij,nj->ni", chol[labels], noise)
+        return Z, labels
+
+    # ------------------------------------------------------------ regression
+    def _require_outputs(self) -> None:
+        if not getattr(self, "n_outputs_", 0):
+            raise ValueError(
+                f"{type(self).__name__} was fitted as a density on X alone, so there "
+                "is no y to predict. Fit with fit(X, y) to regress y on X, or use "
+                "condition(X_in, in_features, out_features) to condition the "
+                "density on any of its columns."
+            )
+
+    def predict(self, X, return_cov: bool = False):
+        """GMR: conditional mean of ``y`` given ``X`` (eq. 3.0.8).
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+        return_cov : bool, default=False
+            Also return the conditional covariance (eq. 3.0.14).
+
+        Returns
+        -------
+        mean : ndarray of shape (N,) or (N, n_outputs)
+            Shaped as the ``y`` given to ``fit``.
+        cov : ndarray of shape (N, n_outputs, n_outputs)
+            Only when ``return_cov`` is True.
+        """
+        if not hasattr(self, "_gmr_terms_"):
+            check_is_fitted(self)
+            self._require_outputs()
+        X = fast_rows(self, X, self.n_features_in_)
+        if X.shape[0] == 1:
+            mean, cov = _gmr.moments_row(self._gmr_row_terms_, X[0])
+            mean, cov = mean[None], cov[None]
+        else:
+            mean, cov = _gmr.moments(self._gmr_terms_, X, return_cov)
+        if self._y_ndim == 1:
+            mean = mean[:, 0]
+        return (mean, cov) if return_cov else mean
+
+    def predict_proba(self, X) -> np.ndarray:
+        """Posterior probability of each component given the observed columns.
+
+        For a model fitted with outputs these are the GMR input weights
+        ``h_i(x)`` of eq. 3.0.5 (the outputs are not observed); for a density
+        model, the responsibilities of eq. 2.0.5.
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+
+        Returns
+        -------
+        ndarray of shape (N, K)
+        """
+        check_is_fitted(self)
+        if self.n_outputs_:
+            X = fast_rows(self, X, self.n_features_in_)
+            return np.exp(_gmr.log_input_weights(self._gmr_terms_, X)[0])
+        X = validate_data(self, X, reset=False, dtype=np.float64)
+        _, resp = self._e_step(self._em_data(X))
+        return resp.reshape(resp.shape[0], -1, resp.shape[-1]).sum(axis=1)
+
+    def transform(self, X) -> np.ndarray:
+        """GMR mean and covariance flattened into rows, for a Pipeline.
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+
+        Returns
+        -------
+        ndarray of shape (N, n_outputs + n_outputs**2)
+            ``[mean, vec(cov)]`` with ``vec`` row-major; names from
+            :meth:`get_feature_names_out`.
+        """
+        mean, cov = self.predict(X, return_cov=True)
+        mean = mean.reshape(len(cov), -1)
+        return np.hstack([mean, cov.reshape(len(cov), -1)])
+
+    def get_feature_names_out(self, input_features=None) -> np.ndarray:
+        """Names of the :meth:`transform` columns: means, then covariances."""
+        check_is_fitted(self)
+        self._require_outputs()
+        names = self._output_names
+        cov = [f"cov_{a}_{b}" for a in names for b in names]
+        return np.asarray(list(names) + cov, dtype=object)
+
+    def _joint_names(self) -> list[str]:
+        if hasattr(self, "feature_names_in_"):
+            inputs = [str(c) for c in self.feature_names_in_]
+        else:
+            inputs = [f"x{j}" for j in range(self.n_features_in_)]
+        return inputs + list(self._output_names)
+
+    def _resolve_columns(self, features, name: str) -> np.ndarray:
+        names = self._joint_names()
+        idx = []
+        for f in np.atleast_1d(np.asarray(features, dtype=object)):
+            if isinstance(f, str):
+                if f not in names:
+                    raise ValueError(f"{name}: unknown feature {f!r}; known: {names}.")
+                idx.append(names.index(f))
+            elif isinstance(f, (int, np.integer)) and 0 <= f < len(names):
+                idx.append(int(f))
+            else:
+                raise ValueError(
+                    f"{name} must hold column indices in [0, {len(names)}) or "
+                    f"feature names; got {f!r}."
+                )
+        idx = np.asarray(idx, dtype=np.intp)
+        if len(np.unique(idx)) != len(idx) or len(idx) == 0:
+            raise ValueError(f"{name} must list distinct columns; got {features!r}.")
+        return idx
+
+    def condition(self, X_in, in_features, out_features=None) -> ConditionalMixture:
+        """Condition the fitted joint density on any of its columns (eq. 3.0.7).
+
+        Parameters
+        ----------
+        X_in : array-like of shape (N, len(in_features))
+            Observed values of the conditioning columns.
+        in_features : sequence of int or str
+            Columns of the joint variable ``[X, y]`` that are observed, as indices
+            or feature names (``x0, x1, ..., y0, ...`` unless names were given).
+        out_features : sequence of int or str, default=None
+            Columns to predict; default: all the others.
+
+        Returns
+        -------
+        ConditionalMixture
+            Per-query weights, component means and covariances, and the
+            moment-matched mean and covariance.
+        """
+        check_is_fitted(self)
+        in_idx = self._resolve_columns(in_features, "in_features")
+        if out_features is None:
+            out_idx = np.setdiff1d(np.arange(self._n_joint), in_idx)
+        else:
+            out_idx = self._resolve_columns(out_features, "out_features")
+        if np.intersect1d(in_idx, out_idx).size or out_idx.size == 0:
+            raise ValueError(
+                "in_features and out_features must be disjoint and out_features "
+                "must not be empty."
+            )
+        X_in = check_array_finite(X_in, "X_in")
+        if X_in.ndim == 1 and len(in_idx) == 1:
+            X_in = X_in[:, None]
+        if X_in.ndim != 2 or X_in.shape[1] != len(in_idx):
+            raise ValueError(
+                f"X_in must have shape (N, {len(in_idx)}); got {X_in.shape}."
+            )
+        terms = self._gmr_terms(in_idx, out_idx)
+        weights, means, covs = _gmr.conditional_mixture(terms, X_in)
+        mean, cov = _gmr.moments(terms, X_in, return_cov=True)
+        return ConditionalMixture(weights, means, covs, mean, cov)
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.target_tags.required = False
+        tags.non_deterministic = False
+        return tags
