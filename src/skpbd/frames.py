@@ -1,0 +1,369 @@
+"""Frames of reference as homogeneous transforms (report §6, Fig. 7).
+
+A frame is ``H = [[A, b], [0, 1]]`` of shape ``(D+1, D+1)``: its origin ``b`` and
+its basis vectors, the columns of ``A``, both expressed in global coordinates. A
+point with local coordinates ``x`` is the global point ``A x + b``; a global point
+``y`` has local coordinates ``A^{-1} (y - b)``. ``A`` may be any invertible matrix
+(rotation, scaling, shear), not only a rotation.
+
+Task parameters are stacks of frames: ``(N, P, D+1, D+1)``, one set of ``P``
+frames per sample, or ``(P, D+1, D+1)``, the same frames for every sample
+(broadcast along the sample axis). Keeping them in one sample-aligned array lets
+cross-validation splitters and metadata routing index them like ``sample_weight``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "affine_parts",
+    "check_frames",
+    "from_affine",
+    "from_rotation",
+    "invert",
+    "project",
+    "rotation_2d",
+    "unproject",
+]
+
+# A frame whose Frobenius condition number ||A||_F ||A^-1||_F exceeds
+# 1 / (D * _RCOND_EPS) is numerically singular: its inverse has no correct digit.
+_RCOND_EPS = np.finfo(float).eps
+
+
+def _where(index: tuple[int, ...], n_lead: int) -> str:
+    """Describe the position of one frame inside a stack, for error messages."""
+    if n_lead == 2:
+        return f"sample {index[0]}, frame {index[1]}"
+    if n_lead == 1:
+        return f"frame {index[0]} (shared by all samples)"
+    return f"index {index}"
+
+
+def _first_bad(mask: np.ndarray) -> tuple[int, ...]:
+    return tuple(int(i) for i in np.argwhere(mask)[0])
+
+
+def _invert_checked(a: np.ndarray, name: str) -> np.ndarray:
+    """``A^{-1}`` of stacked matrices, refusing singular ones with their position."""
+    d = a.shape[-1]
+    n_lead = a.ndim - 2
+    try:
+        a_inv = np.linalg.inv(a)
+    except np.linalg.LinAlgError:
+        # An exact zero pivot somewhere: find it with the singular values.
+        sv = np.linalg.svd(a, compute_uv=False)
+        rcond = sv[..., -1] / np.maximum(sv[..., 0], np.finfo(float).tiny)
+        index = _first_bad(rcond == rcond.min())
+        raise ValueError(
+            f"{name}: the matrix A of {_where(index, n_lead)} is singular; every "
+            "frame needs an invertible A."
+        ) from None
+    kappa = np.linalg.norm(a, axis=(-2, -1)) * np.linalg.norm(a_inv, axis=(-2, -1))
+    bad = ~(kappa * (d * _RCOND_EPS) < 1.0)
+    if bad.any():
+        index = _first_bad(bad)
+        raise ValueError(
+            f"{name}: the matrix A of {_where(index, n_lead)} is singular to "
+            f"working precision (condition number {kappa[index]:.3g}); every frame "
+            "needs an invertible A."
+        )
+    return a_inv
+
+
+def check_frames(
+    frames: np.ndarray,
+    *,
+    n_samples: int | None = None,
+    n_frames: int | None = None,
+    n_dims: int | None = None,
+    name: str = "frames",
+) -> np.ndarray:
+    """Validate a stack of homogeneous frames and return it as a float array.
+
+    Parameters
+    ----------
+    frames : array-like of shape (N, P, D+1, D+1) or (P, D+1, D+1)
+        Homogeneous transforms ``[[A, b], [0, 1]]``.
+    n_samples : int, optional
+        Expected ``N`` when ``frames`` has a sample axis.
+    n_frames : int, optional
+        Expected ``P``.
+    n_dims : int, optional
+        Expected ``D``.
+    name : str, default="frames"
+        Argument name used in error messages.
+
+    Returns
+    -------
+    frames : ndarray of shape (N, P, D+1, D+1) or (P, D+1, D+1)
+
+    Raises
+    ------
+    ValueError
+        On a wrong shape, a count that does not match, a non-finite entry, a last
+        row other than ``[0, ..., 0, 1]`` or a singular ``A``; the message names the
+        sample and frame at fault.
+    """
+    frames, _ = _check_and_invert(
+        frames, n_samples=n_samples, n_frames=n_frames, n_dims=n_dims, name=name
+    )
+    return frames
+
+
+def _check_and_invert(
+    frames: np.ndarray,
+    *,
+    n_samples: int | None = None,
+    n_frames: int | None = None,
+    n_dims: int | None = None,
+    name: str = "frames",
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`check_frames`, also returning ``A^{-1}`` of shape (..., D, D)."""
+    frames = np.asarray(frames, dtype=float)
+    if frames.ndim not in (3, 4) or frames.shape[-1] != frames.shape[-2]:
+        raise ValueError(
+            f"{name} must have shape (N, P, D+1, D+1) or (P, D+1, D+1) with square "
+            f"homogeneous matrices; got shape {frames.shape}."
+        )
+    if frames.shape[-1] < 2:
+        raise ValueError(
+            f"{name} must hold (D+1, D+1) homogeneous matrices with D >= 1; got "
+            f"shape {frames.shape}."
+        )
+    if frames.ndim == 4 and n_samples is not None and frames.shape[0] != n_samples:
+        raise ValueError(
+            f"{name} has frames for {frames.shape[0]} samples but {n_samples} "
+            "samples were given; pass one set of frames per sample, shape "
+            "(N, P, D+1, D+1), or one shared set, shape (P, D+1, D+1)."
+        )
+    if n_frames is not None and frames.shape[-3] != n_frames:
+        raise ValueError(
+            f"{name} has {frames.shape[-3]} frames (axis -3) but {n_frames} were "
+            "expected."
+        )
+    d = frames.shape[-1] - 1
+    if n_dims is not None and d != n_dims:
+        raise ValueError(
+            f"{name} holds {d + 1}x{d + 1} homogeneous matrices, i.e. D={d}, but "
+            f"the data have D={n_dims}; expected shape (..., {n_dims + 1}, "
+            f"{n_dims + 1})."
+        )
+    n_lead = frames.ndim - 2
+    finite = np.isfinite(frames).all(axis=(-2, -1))
+    if not finite.all():
+        index = _first_bad(~finite)
+        raise ValueError(
+            f"{name}: {_where(index, n_lead)} contains NaN or infinite values."
+        )
+    last = frames[..., d, :]
+    bottom = np.zeros(d + 1)
+    bottom[d] = 1.0
+    ok = (last == bottom).all(axis=-1)
+    if not ok.all():
+        index = _first_bad(~ok)
+        raise ValueError(
+            f"{name}: the last row of {_where(index, n_lead)} is "
+            f"{frames[index][d].tolist()}; a homogeneous frame [[A, b], [0, 1]] "
+            "ends with [0, ..., 0, 1]."
+        )
+    a_inv = _invert_checked(frames[..., :d, :d], name)
+    return frames, a_inv
+
+
+def from_affine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Build homogeneous frames ``[[A, b], [0, 1]]`` from their parts.
+
+    Parameters
+    ----------
+    a : array-like of shape (..., D, D)
+        Basis vectors of each frame as columns; any invertible matrix.
+    b : array-like of shape (..., D)
+        Origins. The leading axes of ``a`` and ``b`` broadcast.
+
+    Returns
+    -------
+    frames : ndarray of shape (..., D+1, D+1)
+
+    Raises
+    ------
+    ValueError
+        If the shapes do not fit, an entry is not finite or an ``A`` is singular.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.ndim < 2 or a.shape[-1] != a.shape[-2]:
+        raise ValueError(f"a must have shape (..., D, D); got shape {a.shape}.")
+    d = a.shape[-1]
+    if b.ndim < 1 or b.shape[-1] != d:
+        raise ValueError(
+            f"b must have shape (..., {d}) to match a of shape {a.shape}; got "
+            f"shape {b.shape}."
+        )
+    try:
+        lead = np.broadcast_shapes(a.shape[:-2], b.shape[:-1])
+    except ValueError:
+        raise ValueError(
+            f"the leading axes of a {a.shape[:-2]} and b {b.shape[:-1]} do not "
+            "broadcast."
+        ) from None
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise ValueError("a and b must be finite; got NaN or infinite values.")
+    _invert_checked(a, "a")
+    frames = np.zeros(lead + (d + 1, d + 1))
+    frames[..., :d, :d] = a
+    frames[..., :d, d] = b
+    frames[..., d, d] = 1.0
+    return frames
+
+
+def rotation_2d(angle: np.ndarray | float) -> np.ndarray:
+    """Planar rotation matrices.
+
+    Parameters
+    ----------
+    angle : float or array-like of shape (...)
+        Counter-clockwise angles in radians.
+
+    Returns
+    -------
+    ndarray of shape (..., 2, 2)
+    """
+    angle = np.asarray(angle, dtype=float)
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
+
+
+def from_rotation(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+    """Build rigid frames from a rotation and a translation.
+
+    Parameters
+    ----------
+    rotation : float, array-like of shape (...) or (..., D, D)
+        In 2-D, angles in radians (shape ``translation.shape[:-1]``, or
+        broadcastable to it); in any dimension, rotation matrices.
+    translation : array-like of shape (..., D)
+        Origins of the frames.
+
+    Returns
+    -------
+    frames : ndarray of shape (..., D+1, D+1)
+
+    Raises
+    ------
+    ValueError
+        If a matrix is not a rotation (orthonormal with determinant +1, to 1e-8);
+        use :func:`from_affine` for scaled or sheared frames.
+    """
+    rotation = np.asarray(rotation, dtype=float)
+    translation = np.asarray(translation, dtype=float)
+    if translation.ndim < 1:
+        raise ValueError(
+            f"translation must have shape (..., D); got shape {translation.shape}."
+        )
+    d = translation.shape[-1]
+    if rotation.ndim >= 2 and rotation.shape[-2:] == (d, d):
+        gram = np.swapaxes(rotation, -1, -2) @ rotation
+        orthonormal = np.abs(gram - np.eye(d)).max(axis=(-2, -1)) <= 1e-8
+        proper = np.linalg.det(rotation) > 0
+        if not (orthonormal & proper).all():
+            raise ValueError(
+                "rotation must hold rotation matrices (R^T R = I, det R = +1); use "
+                "from_affine for scaled or sheared frames."
+            )
+        a = rotation
+    elif d == 2:
+        a = rotation_2d(rotation)
+    else:
+        raise ValueError(
+            f"rotation must be angles (2-D only) or rotation matrices of shape "
+            f"(..., {d}, {d}); got shape {rotation.shape} for D={d}."
+        )
+    return from_affine(a, translation)
+
+
+def affine_parts(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Split homogeneous frames into ``A (..., D, D)`` and ``b (..., D)`` (views)."""
+    frames = np.asarray(frames, dtype=float)
+    d = frames.shape[-1] - 1
+    return frames[..., :d, :d], frames[..., :d, d]
+
+
+def invert(frames: np.ndarray) -> np.ndarray:
+    """Inverse transforms ``[[A^{-1}, -A^{-1} b], [0, 1]]``.
+
+    Parameters
+    ----------
+    frames : array-like of shape (N, P, D+1, D+1) or (P, D+1, D+1)
+
+    Returns
+    -------
+    ndarray of the same shape
+        The frame of the global coordinate system seen from each frame.
+    """
+    frames, a_inv = _check_and_invert(frames)
+    d = frames.shape[-1] - 1
+    out = np.zeros_like(frames)
+    out[..., :d, :d] = a_inv
+    out[..., :d, d] = -np.einsum("...ij,...j->...i", a_inv, frames[..., :d, d])
+    out[..., d, d] = 1.0
+    return out
+
+
+def _check_points(y: np.ndarray, name: str, ndim: int) -> np.ndarray:
+    y = np.asarray(y, dtype=float)
+    if y.ndim != ndim:
+        shape = "(N, D)" if ndim == 2 else "(N, P, D)"
+        raise ValueError(f"{name} must have shape {shape}; got shape {y.shape}.")
+    if not np.isfinite(y).all():
+        raise ValueError(f"{name} contains NaN or infinite values.")
+    return y
+
+
+def project(y: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Global points seen from every frame: ``Y[n, p] = A_np^{-1} (y_n - b_np)``.
+
+    Parameters
+    ----------
+    y : array-like of shape (N, D)
+        Points in global coordinates.
+    frames : array-like of shape (N, P, D+1, D+1) or (P, D+1, D+1)
+
+    Returns
+    -------
+    Y : ndarray of shape (N, P, D)
+        Local coordinates of each point in each frame (the report's third-order
+        tensor, sample-major).
+    """
+    y = _check_points(y, "y", 2)
+    frames, a_inv = _check_and_invert(frames, n_samples=y.shape[0], n_dims=y.shape[1])
+    d = y.shape[1]
+    diff = y[:, None, :] - frames[..., :d, d]
+    return np.einsum("...ij,...j->...i", a_inv, diff)
+
+
+def unproject(y_local: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Local coordinates back to global ones: ``y[n, p] = A_np Y[n, p] + b_np``.
+
+    Parameters
+    ----------
+    y_local : array-like of shape (N, P, D)
+        Coordinates of points in each frame.
+    frames : array-like of shape (N, P, D+1, D+1) or (P, D+1, D+1)
+
+    Returns
+    -------
+    ndarray of shape (N, P, D)
+        The global point each local observation stands for. For ``Y =
+        project(y, frames)`` every ``[:, p]`` slice equals ``y``.
+    """
+    y_local = _check_points(y_local, "y_local", 3)
+    frames = check_frames(
+        frames,
+        n_samples=y_local.shape[0],
+        n_frames=y_local.shape[1],
+        n_dims=y_local.shape[2],
+    )
+    a, b = affine_parts(frames)
+    return np.einsum("...ij,...j->...i", a, y_local) + b

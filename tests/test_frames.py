@@ -1,0 +1,226 @@
+"""Tests of skpbd.frames: building, inverting and projecting homogeneous frames."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from skpbd.frames import (
+    affine_parts,
+    check_frames,
+    from_affine,
+    from_rotation,
+    invert,
+    project,
+    rotation_2d,
+    unproject,
+)
+
+
+def _random_affine(rng, shape, d):
+    """Well-conditioned non-orthogonal matrices: rotation-free random + shift."""
+    a = rng.normal(size=shape + (d, d)) + 2.0 * np.eye(d)
+    b = rng.normal(size=shape + (d,))
+    return a, b
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_from_affine_layout(d):
+    rng = np.random.default_rng(0)
+    a, b = _random_affine(rng, (4, 2), d)
+    frames = from_affine(a, b)
+    assert frames.shape == (4, 2, d + 1, d + 1)
+    np.testing.assert_array_equal(frames[..., :d, :d], a)
+    np.testing.assert_array_equal(frames[..., :d, d], b)
+    np.testing.assert_array_equal(frames[..., d, :d], 0.0)
+    np.testing.assert_array_equal(frames[..., d, d], 1.0)
+    a2, b2 = affine_parts(frames)
+    np.testing.assert_array_equal(a2, a)
+    np.testing.assert_array_equal(b2, b)
+
+
+def test_from_affine_broadcasts_leading_axes():
+    rng = np.random.default_rng(1)
+    a, _ = _random_affine(rng, (3,), 2)
+    b = rng.normal(size=(5, 3, 2))
+    frames = from_affine(a, b)
+    assert frames.shape == (5, 3, 3, 3)
+    np.testing.assert_array_equal(frames[4, 2, :2, :2], a[2])
+
+
+@pytest.mark.parametrize("shared", [False, True])
+@pytest.mark.parametrize("d", [2, 3])
+def test_project_matches_pointwise_solve(shared, d):
+    """Y[n, p] = A^{-1}(y_n - b), checked one point at a time with a dense solve."""
+    rng = np.random.default_rng(2)
+    n, p = 7, 3
+    a, b = _random_affine(rng, (p,) if shared else (n, p), d)
+    frames = from_affine(a, b)
+    y = rng.normal(size=(n, d)) * 3
+    local = project(y, frames)
+    assert local.shape == (n, p, d)
+    for i in range(n):
+        for j in range(p):
+            aj = a[j] if shared else a[i, j]
+            bj = b[j] if shared else b[i, j]
+            np.testing.assert_allclose(
+                local[i, j], np.linalg.solve(aj, y[i] - bj), rtol=0, atol=1e-12
+            )
+
+
+@pytest.mark.parametrize("shared", [False, True])
+def test_round_trip_non_orthogonal(shared):
+    rng = np.random.default_rng(3)
+    n, p, d = 50, 2, 2
+    # Shear and anisotropic scale, explicitly non-orthogonal.
+    base = np.array([[[2.0, 0.9], [0.0, 0.5]], [[0.3, -1.2], [0.8, 0.7]]])
+    gram = base[0].T @ base[0]
+    assert abs(gram[0, 1]) > 0.1  # columns not orthogonal
+    a = base if shared else base * rng.uniform(0.5, 2.0, size=(n, p, 1, 1))
+    b = rng.normal(size=(p, d) if shared else (n, p, d))
+    frames = from_affine(a, b)
+    y = rng.normal(size=(n, d)) * 5
+    back = unproject(project(y, frames), frames)
+    expected = np.broadcast_to(y[:, None], back.shape)
+    np.testing.assert_allclose(back, expected, rtol=0, atol=1e-12)
+    local = rng.normal(size=(n, p, d))
+    glob = unproject(local, frames)
+    for j in range(p):
+        np.testing.assert_allclose(
+            project(glob[:, j], frames)[:, j], local[:, j], atol=1e-12
+        )
+
+
+def test_local_coordinates_of_origin_and_basis():
+    """A frame's origin is 0 in the frame, b + A e_k is e_k (definition, Fig. 7)."""
+    a = np.array([[1.5, 0.4], [-0.2, 0.6]])
+    b = np.array([3.0, -1.0])
+    frames = from_affine(a[None], b[None])
+    pts = np.stack([b, b + a[:, 0], b + a[:, 1]])
+    np.testing.assert_allclose(
+        project(pts, frames)[:, 0], [[0, 0], [1, 0], [0, 1]], atol=1e-14
+    )
+
+
+def test_invert_composes_to_identity():
+    rng = np.random.default_rng(4)
+    frames = from_affine(*_random_affine(rng, (6, 2), 3))
+    inv = invert(frames)
+    np.testing.assert_allclose(
+        frames @ inv, np.broadcast_to(np.eye(4), inv.shape), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        inv @ frames, np.broadcast_to(np.eye(4), inv.shape), atol=1e-12
+    )
+    # The global origin seen from a frame is the translation of the inverse.
+    np.testing.assert_allclose(
+        project(np.zeros((6, 3)), frames), inv[..., :3, 3], atol=1e-12
+    )
+
+
+def test_rotation_2d_and_from_rotation():
+    angle = np.array([0.0, np.pi / 2, 1.0])
+    r = rotation_2d(angle)
+    np.testing.assert_allclose(r[1], [[0, -1], [1, 0]], atol=1e-15)
+    np.testing.assert_allclose(r[2], [[np.cos(1), -np.sin(1)], [np.sin(1), np.cos(1)]])
+    t = np.array([[1.0, 2.0], [0.0, 0.0], [-1.0, 3.0]])
+    frames = from_rotation(angle, t)
+    np.testing.assert_allclose(frames, from_affine(r, t))
+    # Scalar angle broadcasts against several origins.
+    assert from_rotation(0.3, t).shape == (3, 3, 3)
+
+
+def test_from_rotation_matrix_3d():
+    rot = Rotation.from_euler("xyz", [[0.1, 0.2, 0.3], [1.0, -0.5, 2.0]]).as_matrix()
+    t = np.array([[1.0, 2.0, 3.0], [0.0, 0.0, 1.0]])
+    frames = from_rotation(rot, t)
+    y = np.array([[0.5, -0.2, 0.1], [2.0, 1.0, 0.0]])
+    # For a rotation A^{-1} = A^T.
+    expected = np.einsum("pji,npj->npi", rot, y[:, None, :] - t)
+    np.testing.assert_allclose(project(y, frames), expected, atol=1e-13)
+
+
+def test_from_rotation_refuses_non_rotation():
+    with pytest.raises(ValueError, match="rotation matrices"):
+        from_rotation(np.diag([1.0, 2.0]), np.zeros(2))
+    with pytest.raises(ValueError, match="rotation matrices"):
+        from_rotation(np.diag([1.0, -1.0]), np.zeros(2))  # a reflection
+    with pytest.raises(ValueError, match="2-D only"):
+        from_rotation(np.array(0.3), np.zeros(3))
+
+
+def _good_frames(n=5, p=3):
+    rng = np.random.default_rng(5)
+    return from_affine(*_random_affine(rng, (n, p), 2))
+
+
+def test_singular_frame_names_sample_and_frame():
+    frames = _good_frames()
+    frames[3, 1, :2, :2] = [[1.0, 2.0], [2.0, 4.0]]
+    with pytest.raises(ValueError, match=r"sample 3, frame 1 .*singular"):
+        check_frames(frames)
+    with pytest.raises(ValueError, match=r"sample 3, frame 1"):
+        project(np.zeros((5, 2)), frames)
+
+
+def test_nearly_singular_frame_is_refused():
+    frames = _good_frames()
+    frames[2, 0, :2, :2] = [[1.0, 1.0], [1.0, 1.0 + 2.3e-16]]
+    with pytest.raises(ValueError, match=r"sample 2, frame 0 .*singular"):
+        check_frames(frames)
+
+
+def test_zero_matrix_shared_frame_names_frame():
+    frames = _good_frames()[0]
+    frames[2, :2, :2] = 0.0
+    with pytest.raises(ValueError, match=r"frame 2 \(shared by all samples\)"):
+        check_frames(frames)
+
+
+def test_non_finite_frame_names_sample_and_frame():
+    frames = _good_frames()
+    frames[4, 2, 0, 2] = np.nan
+    with pytest.raises(ValueError, match=r"sample 4, frame 2 contains NaN"):
+        check_frames(frames)
+    frames[4, 2, 0, 2] = np.inf
+    with pytest.raises(ValueError, match=r"sample 4, frame 2 contains NaN"):
+        check_frames(frames)
+
+
+def test_bad_last_row_is_refused():
+    frames = _good_frames()
+    frames[1, 0, 2, 0] = 0.5
+    with pytest.raises(ValueError, match=r"last row of sample 1, frame 0"):
+        check_frames(frames)
+
+
+@pytest.mark.parametrize("shape", [(3, 3), (2, 3, 4), (1, 2, 3, 3, 3), (2, 1, 1)])
+def test_bad_shapes(shape):
+    with pytest.raises(ValueError, match="frames"):
+        check_frames(np.ones(shape))
+
+
+def test_counts_must_match():
+    frames = _good_frames(n=5, p=3)
+    with pytest.raises(ValueError, match="frames for 5 samples but 4"):
+        project(np.zeros((4, 2)), frames)
+    with pytest.raises(ValueError, match="D=2, but the data have D=3"):
+        project(np.zeros((5, 3)), frames)
+    with pytest.raises(ValueError, match="3 frames .* but 2 were expected"):
+        unproject(np.zeros((5, 2, 2)), frames)
+    with pytest.raises(ValueError, match="y must have shape"):
+        project(np.zeros(5), frames)
+    with pytest.raises(ValueError, match="y contains NaN"):
+        project(np.full((5, 2), np.nan), frames)
+
+
+def test_from_affine_errors():
+    with pytest.raises(ValueError, match="a must have shape"):
+        from_affine(np.ones((2, 3)), np.ones(2))
+    with pytest.raises(ValueError, match="b must have shape"):
+        from_affine(np.eye(2), np.ones(3))
+    with pytest.raises(ValueError, match="do not broadcast"):
+        from_affine(np.broadcast_to(np.eye(2), (3, 2, 2)), np.ones((4, 2)))
+    with pytest.raises(ValueError, match="finite"):
+        from_affine(np.eye(2), [np.nan, 0.0])
+    with pytest.raises(ValueError, match=r"a: the matrix A of frame 1 .*singular"):
+        from_affine(np.stack([np.eye(2), np.zeros((2, 2))]), np.zeros((2, 2)))
