@@ -130,7 +130,10 @@ def cholesky(
             f"{name} is not symmetric positive definite; increase the "
             "regularization (reg_covar) or check the data for degenerate columns."
         ) from None
-    if not np.isfinite(chol).all() or (np.diagonal(chol, axis1=-2, axis2=-1) <= 0).any():
+    if (
+        not np.isfinite(chol).all()
+        or (np.diagonal(chol, axis1=-2, axis2=-1) <= 0).any()
+    ):
         raise ValueError(f"{name} is not symmetric positive definite.")
     return chol
 

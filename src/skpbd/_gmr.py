@@ -26,7 +26,13 @@ import numpy as np
 
 from . import _gauss
 
-__all__ = ["GMRTerms", "conditional_mixture", "log_input_weights", "moments", "precompute"]
+__all__ = [
+    "GMRTerms",
+    "conditional_mixture",
+    "log_input_weights",
+    "moments",
+    "precompute",
+]
 
 
 class GMRTerms(NamedTuple):
@@ -136,7 +142,9 @@ def _normalize_t(log_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return log_p - total, total
 
 
-def log_input_weights(terms: GMRTerms, x_in: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def log_input_weights(
+    terms: GMRTerms, x_in: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Normalized log input weights ``log h_i(x)`` (eq. 3.0.5).
 
     Parameters
@@ -156,7 +164,7 @@ def log_input_weights(terms: GMRTerms, x_in: np.ndarray) -> tuple[np.ndarray, np
 
 
 def _component_means_t(terms: GMRTerms, x_in: np.ndarray) -> np.ndarray:
-    """``mu_i^O(x) = A_i x + b_i`` (eq. 3.0.3) with the query axis last, (K, D_out, N)."""
+    """``mu_i^O(x) = A_i x + b_i`` (eq. 3.0.3), query axis last: (K, D_out, N)."""
     if _per_query(terms):
         mu = np.einsum("nkoi,ni->nko", terms.slope, x_in) + terms.offset
         return np.moveaxis(mu, 0, -1)

@@ -8,7 +8,9 @@ import numpy as np
 from sklearn.utils.validation import validate_data
 
 
-def check_int(value, name: str, *, low: int | None = None, high: int | None = None) -> int:
+def check_int(
+    value, name: str, *, low: int | None = None, high: int | None = None
+) -> int:
     """Return ``value`` as int or raise ValueError naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, Integral):
         raise ValueError(f"{name} must be an integer; got {value!r}.")

@@ -190,9 +190,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         else:
             M = self._init_matrix(Z)
             if self.init_params == "kmeans":
-                labels = KMeans(
-                    n_clusters=k, n_init=1, random_state=rng
-                ).fit(M).labels_
+                labels = KMeans(n_clusters=k, n_init=1, random_state=rng).fit(M).labels_
             else:
                 centers, _ = kmeans_plusplus(M, k, random_state=rng)
                 d2 = ((M[:, None, :] - centers[None, :, :]) ** 2).sum(-1)

@@ -224,7 +224,9 @@ class GMM(BaseMixture):
             bad = self._cancelling(means_c, var)
             if bad.any():
                 diff = data.centered[None] - means_c[bad][:, None]
-                var[bad] = np.einsum("nk,knd->kd", resp[:, bad], diff**2) / nk[bad, None]
+                var[bad] = (
+                    np.einsum("nk,knd->kd", resp[:, bad], diff**2) / nk[bad, None]
+                )
             var = np.maximum(var, 0.0)
             if ctype == "spherical":
                 var = np.repeat(var.mean(axis=1, keepdims=True), d, axis=1)
@@ -242,7 +244,9 @@ class GMM(BaseMixture):
             )[:, :, None]
             cov[bad] = np.swapaxes(diff, 1, 2) @ diff / nk[bad, None, None]
         if ctype == "tied":
-            cov = np.broadcast_to((nk[:, None, None] * cov).sum(0) / nk.sum(), cov.shape)
+            cov = np.broadcast_to(
+                (nk[:, None, None] * cov).sum(0) / nk.sum(), cov.shape
+            )
         return _gauss.symmetrize(cov)
 
     def _cancelling(self, means_c, var) -> np.ndarray:
