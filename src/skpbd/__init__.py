@@ -1,5 +1,15 @@
-"""skpbd: programming by demonstration as scikit-learn estimators."""
+"""skpbd: programming by demonstration as scikit-learn estimators.
+
+Mixture models fitted by EM with GMR as ``predict`` (:mod:`skpbd.mixture`),
+minimal-intervention control (:mod:`skpbd.control`), task frames
+(:mod:`skpbd.frames`), DTW (:mod:`skpbd.alignment`), synthetic demonstrations
+(:mod:`skpbd.datasets`), BIC/AIC scorers (:mod:`skpbd.model_selection`) and
+optional matplotlib helpers (:mod:`skpbd.plotting`).
+"""
+
+from .mixture import GMM
+from .model_selection import aic_scorer, bic_scorer
 
 __version__ = "0.1.0.dev0"
 
-__all__ = ["__version__"]
+__all__ = ["GMM", "__version__", "aic_scorer", "bic_scorer"]

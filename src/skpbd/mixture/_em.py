@@ -294,16 +294,8 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         )
 
     # --------------------------------------------------------------- scoring
-    def _score_data(self, X, y):
-        check_is_fitted(self)
-        X = validate_data(self, X, reset=False, dtype=np.float64)
-        if not self.n_outputs_:
-            return X
-        if y is None:
-            raise ValueError(
-                "y is required: the model was fitted on the joint data [X, y], so "
-                "its likelihood is that of [X, y]."
-            )
+    def _joint_rows(self, X, y) -> np.ndarray:
+        """Validated ``[X, y]`` rows for scoring."""
         y = check_array_finite(y, "y")
         y2 = y.reshape(len(y), -1) if y.ndim else y.reshape(1, 1)
         if y2.shape != (X.shape[0], self.n_outputs_):
@@ -314,19 +306,28 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         return np.hstack([X, y2])
 
     def score_samples(self, X, y=None) -> np.ndarray:
-        """Log-likelihood of each sample, ``log p([x, y])`` (eq. 2.0.2).
+        """Log-likelihood of each sample (eq. 2.0.2).
 
         Parameters
         ----------
         X : array-like of shape (N, n_features)
         y : array-like of shape (N,) or (N, n_outputs), default=None
-            Required when the model was fitted with outputs; ignored otherwise.
+            For a model fitted with outputs: with ``y``, the joint
+            ``log p([x, y])``; without it, the marginal ``log p(x)`` of the
+            inputs. Ignored by a density model fitted on X alone.
 
         Returns
         -------
         ndarray of shape (N,)
         """
-        Z = self._score_data(X, y)
+        check_is_fitted(self)
+        X = validate_data(self, X, reset=False, dtype=np.float64)
+        if not self.n_outputs_:
+            Z = X
+        elif y is None:
+            return _gmr.log_input_weights(self._gmr_terms_, X)[1]
+        else:
+            Z = self._joint_rows(X, y)
         return _logsumexp_rows(self._weighted_log_prob(self._em_data(Z)))
 
     def score(self, X, y=None) -> float:
@@ -336,7 +337,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         ----------
         X : array-like of shape (N, n_features)
         y : array-like of shape (N,) or (N, n_outputs), default=None
-            Required when the model was fitted with outputs; ignored otherwise.
+            As in :meth:`score_samples`.
 
         Returns
         -------
