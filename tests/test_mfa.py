@@ -7,11 +7,19 @@ GaussianMixture`` with full covariances, and the numerical rank of the Jacobian 
 the parameter-to-density map for the parameter count.
 """
 
+import warnings
+
 import numpy as np
 import pytest
+from scipy.special import logsumexp
 from scipy.stats import multivariate_normal
+from sklearn.decomposition import PCA, FactorAnalysis
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from skpbd.mixture import _lowrank
+from skpbd.mixture._mfa import MFA
 
 
 def _random_factor_model(rng, n_components, n_features, n_factors):
@@ -201,3 +209,243 @@ def _jacobian_rank(n_components, n_features, n_factors, isotropic):
 def test_parameter_count_is_jacobian_rank(k, dim, d, isotropic):
     expected = _jacobian_rank(k, dim, d, isotropic)
     assert _lowrank.n_free_parameters(k, dim, d, isotropic=isotropic) == expected
+
+
+# --------------------------------------------------------------------------
+# The estimator
+# --------------------------------------------------------------------------
+
+
+def _mfa_sample(rng, n, n_components, n_features, n_factors, spread=3.0):
+    """Samples of a random MFA and the generating parameters."""
+    means, loadings, noise_var = _random_factor_model(
+        rng, n_components, n_features, n_factors
+    )
+    means *= spread
+    noise_var = 0.2 + 0.8 * (noise_var - 0.1) / 1.9  # in [0.2, 1]
+    labels = rng.integers(n_components, size=n)
+    factors = rng.normal(size=(n, n_factors))
+    x = (
+        means[labels]
+        + np.einsum("nij,nj->ni", loadings[labels], factors)
+        + rng.normal(size=(n, n_features)) * np.sqrt(noise_var[labels])
+    )
+    weights = np.full(n_components, 1.0 / n_components)
+    return x, (weights, means, loadings, noise_var)
+
+
+def _mixture_log_pdf(x, weights, means, covariances):
+    return logsumexp(np.log(weights) + _dense_log_pdf(x, means, covariances), axis=1)
+
+
+@parametrize_with_checks(
+    [MFA(), MFA(n_components=2, n_factors=1, noise="isotropic", init_params="random")]
+)
+def test_sklearn_compatible(estimator, check):
+    check(estimator)
+
+
+def _factor_data(seed=0, n=2000, n_features=8, n_factors=2):
+    rng = np.random.default_rng(seed)
+    x, _ = _mfa_sample(rng, n, 1, n_features, n_factors)
+    return x + 3.0
+
+
+def test_one_component_reaches_factor_analysis_likelihood():
+    x = _factor_data()
+    fa = FactorAnalysis(
+        n_components=2, tol=1e-12, max_iter=100_000, svd_method="lapack"
+    ).fit(x)
+    mfa = MFA(1, 2, reg_covar=0.0, tol=1e-12, max_iter=10_000).fit(x)
+    assert mfa.converged_
+    assert abs(mfa.score(x) - fa.score(x)) < 1e-6
+    np.testing.assert_allclose(mfa.noise_variance_[0], fa.noise_variance_, rtol=1e-4)
+    np.testing.assert_allclose(
+        mfa.covariances_[0], fa.get_covariance(), rtol=1e-4, atol=1e-5
+    )
+
+
+def test_isotropic_one_component_reaches_probabilistic_pca_likelihood():
+    x = _factor_data(seed=1)
+    n, dim, d = x.shape[0], x.shape[1], 3
+    mfa = MFA(1, d, noise="isotropic", reg_covar=0.0, tol=1e-12, max_iter=10_000)
+    mfa.fit(x)
+    # Closed-form maximum likelihood (Tipping & Bishop) from the biased scatter.
+    eigval = np.linalg.eigvalsh(np.cov(x.T, bias=True))[::-1]
+    sigma2 = eigval[d:].mean()
+    ml = -0.5 * (
+        dim * np.log(2 * np.pi)
+        + np.log(eigval[:d]).sum()
+        + (dim - d) * np.log(sigma2)
+        + dim
+    )
+    assert abs(mfa.score(x) - ml) < 1e-6
+    np.testing.assert_allclose(mfa.noise_variance_, sigma2, rtol=1e-8)
+    # sklearn's PCA uses ddof=1 for explained_variance_ and noise_variance_;
+    # shrinking the data about its mean by sqrt((N-1)/N) turns them into the
+    # ddof=0 (maximum-likelihood) values, and PCA.score then gives the ML density.
+    shrunk = x.mean(0) + np.sqrt((n - 1) / n) * (x - x.mean(0))
+    pca = PCA(n_components=d).fit(shrunk)
+    assert abs(mfa.score(x) - pca.score(x)) < 1e-6
+
+
+@pytest.mark.parametrize("noise", ["diagonal", "isotropic"])
+def test_d_minus_one_factors_reach_the_full_gmm(noise):
+    # Any SPD matrix is Lambda Lambda^T + Psi with Lambda of rank D-1 (take Psi
+    # = lambda_min I), so the MFA with n_factors = D - 1 (isotropic too) has the
+    # likelihood of the full-covariance GMM.
+    rng = np.random.default_rng(0)
+    dim = 4
+    a, b = rng.normal(size=(2, dim, dim))
+    x = np.vstack(
+        [rng.normal(size=(300, dim)) @ a + 1.5, rng.normal(size=(300, dim)) @ b - 1.5]
+    )
+    gmm = GaussianMixture(2, reg_covar=0.0, tol=1e-12, max_iter=10_000).fit(x)
+    mfa = MFA(2, dim - 1, noise=noise, reg_covar=0.0, tol=1e-12, max_iter=10_000)
+    mfa.fit(x)
+    assert mfa.converged_
+    assert abs(mfa.score(x) - gmm.score(x)) < 1e-8
+    order = np.argsort(mfa.means_[:, 0])
+    ref = np.argsort(gmm.means_[:, 0])
+    np.testing.assert_allclose(mfa.means_[order], gmm.means_[ref], atol=1e-4)
+    np.testing.assert_allclose(
+        mfa.covariances_[order], gmm.covariances_[ref], rtol=1e-3, atol=1e-4
+    )
+
+
+def test_high_dimension_few_samples_beats_full_gmm():
+    # D=50, N=100 from a 2-component MFA with 3 factors: a full GMM has 2651
+    # parameters for 100 samples and overfits whatever its regularization.
+    rng = np.random.default_rng(1)
+    x, truth = _mfa_sample(rng, 2100, 2, 50, 3)
+    train, test = x[:100], x[100:]
+    mfa = MFA(2, 3, n_init=3, random_state=0).fit(train)
+    best_gmm = max(
+        GaussianMixture(2, reg_covar=reg, n_init=3, random_state=0)
+        .fit(train)
+        .score(test)
+        for reg in (1e-6, 1e-3, 1e-1, 1.0)
+    )
+    weights, means, loadings, noise_var = truth
+    true_cov = _lowrank.reconstruct_covariances(loadings, noise_var)
+    true_score = _mixture_log_pdf(test, weights, means, true_cov).mean()
+    # Measured: MFA -66.1, best GMM (reg_covar=1) -72.9, truth -63.5 per sample.
+    assert mfa.score(test) > best_gmm + 4.0
+    assert mfa.score(test) > true_score - 4.0
+
+
+def test_bic_selects_the_generating_number_of_factors():
+    rng = np.random.default_rng(2)
+    x, _ = _mfa_sample(rng, 600, 2, 12, 3)
+    bics = {d: MFA(2, d, n_init=2, random_state=0).fit(x).bic(x) for d in range(1, 7)}
+    assert min(bics, key=bics.get) == 3
+    mfa = MFA(2, 3, noise="isotropic", random_state=0).fit(x)
+    p = 2 * (12 * 3 - 3 + 1 + 12) + 1
+    np.testing.assert_allclose(
+        mfa.bic(x), -2 * len(x) * mfa.score(x) + p * np.log(len(x)), rtol=1e-12
+    )
+
+
+@pytest.mark.parametrize("noise", ["diagonal", "isotropic"])
+def test_score_samples_equal_dense_mixture_density(noise):
+    rng = np.random.default_rng(3)
+    x, _ = _mfa_sample(rng, 300, 3, 6, 2)
+    mfa = MFA(3, 2, noise=noise, random_state=0).fit(x)
+    query = rng.normal(size=(50, 6)) * 4.0
+    expected = _mixture_log_pdf(query, mfa.weights_, mfa.means_, mfa.covariances_)
+    np.testing.assert_allclose(mfa.score_samples(query), expected, rtol=1e-10)
+    np.testing.assert_allclose(
+        mfa.covariances_,
+        _lowrank.reconstruct_covariances(mfa.loadings_, mfa.noise_variance_),
+        rtol=1e-14,
+    )
+
+
+def test_gmr_uses_the_reconstructed_covariances():
+    rng = np.random.default_rng(4)
+    t = np.linspace(0, 1, 400)
+    y = np.column_stack([np.sin(2 * np.pi * t + k) for k in range(5)])
+    y += 0.05 * rng.normal(size=y.shape)
+    mfa = MFA(8, 2, init_params="time", random_state=0).fit(t[:, None], y)
+    query = np.linspace(0, 1, 7)[:, None]
+    mean, cov = mfa.predict(query, return_cov=True)
+    # Brute-force GMR (eq. 3.0.5-3.0.14) from covariances_ with explicit solves.
+    mu, sigma, w = mfa.means_, mfa.covariances_, mfa.weights_
+    log_h = np.log(w) + _dense_log_pdf(query, mu[:, :1], sigma[:, :1, :1])
+    h = np.exp(log_h - logsumexp(log_h, axis=1, keepdims=True))
+    gain = sigma[:, 1:, :1] / sigma[:, :1, :1]
+    offset = query[:, None, :] - mu[None, :, :1]
+    comp_mean = mu[None, :, 1:] + np.einsum("kij,nkj->nki", gain, offset)
+    comp_cov = sigma[:, 1:, 1:] - gain @ sigma[:, :1, 1:]
+    expected = np.einsum("nk,nki->ni", h, comp_mean)
+    dev = comp_mean - expected[:, None]
+    expected_cov = np.einsum("nk,kij->nij", h, comp_cov) + np.einsum(
+        "nk,nki,nkj->nij", h, dev, dev
+    )
+    np.testing.assert_allclose(mean, expected, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(cov, expected_cov, rtol=1e-8, atol=1e-12)
+    # Measured 0.068 with 8 components on noise of std 0.05.
+    assert np.abs(mean - np.sin(2 * np.pi * query + np.arange(5))).max() < 0.1
+
+
+def test_regularization_does_not_compound():
+    # A constant feature has zero scatter: the M-step gives it zero loading and
+    # zero noise, so its noise variance is exactly reg_covar after any number of
+    # iterations (it would be n_iter * reg_covar if added to the carried value).
+    rng = np.random.default_rng(5)
+    x = rng.normal(size=(200, 5)) @ rng.normal(size=(5, 5))
+    x[:, 3] = 2.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        mfa = MFA(1, 2, reg_covar=1e-3, tol=0.0, max_iter=50).fit(x)
+    assert mfa.n_iter_ == 50
+    np.testing.assert_allclose(mfa.noise_variance_[0, 3], 1e-3, rtol=1e-9)
+    assert np.isfinite(mfa.score(x))
+
+
+def test_warm_start_continues_the_previous_fit():
+    rng = np.random.default_rng(6)
+    x, _ = _mfa_sample(rng, 300, 2, 6, 2, spread=1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        once = MFA(2, 2, tol=0.0, max_iter=30, random_state=0).fit(x)
+        twice = MFA(2, 2, tol=0.0, max_iter=10, random_state=0, warm_start=True)
+        twice.fit(x)
+        twice.set_params(max_iter=20).fit(x)
+    np.testing.assert_allclose(twice.means_, once.means_, rtol=1e-10)
+    np.testing.assert_allclose(twice.covariances_, once.covariances_, rtol=1e-10)
+    with pytest.raises(ValueError, match="warm_start"):
+        twice.set_params(n_factors=3).fit(x)
+
+
+@pytest.mark.parametrize(
+    ("params", "match"),
+    [
+        ({"n_factors": 0}, "n_factors must be >= 1"),
+        ({"n_factors": 4}, "n_factors=4 must be smaller than n_features=4"),
+        ({"n_factors": 5}, "n_factors=5 must be smaller than n_features=4"),
+        ({"n_factors": 1.5}, "n_factors must be an integer"),
+        ({"noise": "full"}, "noise must be one of"),
+        ({"reg_covar": -1.0}, "reg_covar must be >= 0"),
+        ({"n_components": 0}, "n_components must be >= 1"),
+    ],
+)
+def test_bad_parameters_are_refused(params, match):
+    x = np.random.default_rng(7).normal(size=(20, 4))
+    with pytest.raises(ValueError, match=match):
+        MFA(**params).fit(x)
+
+
+def test_n_factors_counts_the_joint_columns():
+    rng = np.random.default_rng(8)
+    x, y = rng.normal(size=(30, 2)), rng.normal(size=(30, 2))
+    MFA(1, 3).fit(x, y)  # D = 4 joint columns
+    with pytest.raises(ValueError, match="n_features=4"):
+        MFA(1, 4).fit(x, y)
+
+
+def test_nan_input_is_refused():
+    x = np.random.default_rng(9).normal(size=(20, 4))
+    x[3, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        MFA(1, 2).fit(x)
