@@ -1,0 +1,127 @@
+"""Batched Gaussian algebra against scipy and closed-form oracles."""
+
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+from skpbd import _gauss
+
+
+def random_spd(rng, *shape, d=3, scale=1.0):
+    a = rng.normal(size=(*shape, d, d))
+    return scale * (a @ np.swapaxes(a, -1, -2) + d * np.eye(d))
+
+
+def test_log_pdf_matches_scipy_batched():
+    rng = np.random.default_rng(0)
+    means = rng.normal(size=(4, 3))
+    covs = random_spd(rng, 4)
+    x = rng.normal(size=(4, 7, 3))
+    got = _gauss.log_pdf(x, means, covs)
+    want = np.array(
+        [multivariate_normal(means[k], covs[k]).logpdf(x[k]) for k in range(4)]
+    )
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_cholesky_refuses_non_spd_and_nan():
+    with pytest.raises(ValueError, match="positive definite"):
+        _gauss.cholesky(np.array([[1.0, 2.0], [2.0, 1.0]]))
+    with pytest.raises(ValueError, match="NaN"):
+        _gauss.cholesky(np.array([[np.nan, 0.0], [0.0, 1.0]]))
+    with pytest.raises(ValueError, match="square"):
+        _gauss.cholesky(np.ones((2, 3)))
+
+
+def test_cholesky_reg_is_tikhonov():
+    # A singular matrix becomes factorizable once rho I is added (eq. 2.1.2).
+    s = np.ones((2, 2))
+    chol = _gauss.cholesky(s, reg=1e-3)
+    np.testing.assert_allclose(chol @ chol.T, s + 1e-3 * np.eye(2), rtol=1e-13)
+
+
+def test_inv_cholesky_and_log_det():
+    rng = np.random.default_rng(1)
+    covs = random_spd(rng, 5, d=4)
+    chol = _gauss.cholesky(covs)
+    inv_l = _gauss.inv_cholesky(chol)
+    np.testing.assert_allclose(
+        inv_l @ chol, np.broadcast_to(np.eye(4), covs.shape), atol=1e-13
+    )
+    np.testing.assert_allclose(
+        _gauss.log_det_from_cholesky(chol), np.linalg.slogdet(covs)[1], rtol=1e-12
+    )
+
+
+def test_condition_equals_precision_form():
+    # Independent oracle: conditioning through the joint precision matrix,
+    # Sigma_{O|I} = Lambda_OO^{-1},
+    # mu_{O|I} = mu_O - Lambda_OO^{-1} Lambda_OI (x - mu_I).
+    rng = np.random.default_rng(2)
+    mean = rng.normal(size=(3, 5))
+    cov = random_spd(rng, 3, d=5)
+    in_idx, out_idx = [0, 3], [1, 2, 4]
+    x_in = rng.normal(size=(3, 6, 2))
+    got_mean, got_cov = _gauss.condition(mean, cov, in_idx, out_idx, x_in)
+    for k in range(3):
+        lam = np.linalg.inv(cov[k])
+        l_oo = lam[np.ix_(out_idx, out_idx)]
+        l_oi = lam[np.ix_(out_idx, in_idx)]
+        want_cov = np.linalg.inv(l_oo)
+        want_mean = (
+            mean[k, out_idx] - (want_cov @ l_oi @ (x_in[k] - mean[k, in_idx]).T).T
+        )
+        np.testing.assert_allclose(got_cov[k], want_cov, rtol=1e-10)
+        np.testing.assert_allclose(got_mean[k], want_mean, rtol=1e-10, atol=1e-12)
+
+
+def test_product_is_proportional_to_density_product():
+    rng = np.random.default_rng(3)
+    means = rng.normal(size=(3, 2))
+    covs = random_spd(rng, 3, d=2)
+    mean, cov = _gauss.product(means, covs, axis=0)
+    x = rng.normal(size=(50, 2)) * 2
+    log_prod = sum(multivariate_normal(means[p], covs[p]).logpdf(x) for p in range(3))
+    diff = log_prod - multivariate_normal(mean, cov).logpdf(x)
+    # The ratio of the two densities must not depend on x.
+    assert np.ptp(diff) < 1e-10
+
+
+def test_product_batched_over_leading_axes():
+    rng = np.random.default_rng(4)
+    means = rng.normal(size=(6, 2, 3))  # (N, P, D)
+    covs = random_spd(rng, 6, 2)  # (N, P, D, D)
+    mean, cov = _gauss.product(means, covs, axis=-3)
+    for n in range(6):
+        m1, c1 = _gauss.product(means[n], covs[n], axis=0)
+        np.testing.assert_allclose(mean[n], m1, rtol=1e-12)
+        np.testing.assert_allclose(cov[n], c1, rtol=1e-12)
+
+
+def test_affine_changes_density_by_jacobian():
+    rng = np.random.default_rng(5)
+    mean = rng.normal(size=3)
+    cov = random_spd(rng, d=3)
+    a = rng.normal(size=(3, 3)) + 3 * np.eye(3)  # non-orthogonal, invertible
+    b = rng.normal(size=3)
+    new_mean, new_cov = _gauss.affine(mean, cov, a, b)
+    x = rng.normal(size=(10, 3))
+    lhs = multivariate_normal(new_mean, new_cov).logpdf(x @ a.T + b)
+    rhs = multivariate_normal(mean, cov).logpdf(x) - np.log(abs(np.linalg.det(a)))
+    np.testing.assert_allclose(lhs, rhs, rtol=1e-10)
+
+
+def test_eigenvalue_floor_and_tikhonov():
+    rng = np.random.default_rng(6)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    cov = (q * np.array([1e-8, 0.5, 2.0])) @ q.T
+    floored = _gauss.eigenvalue_floor(cov, 0.1)
+    np.testing.assert_allclose(np.linalg.eigvalsh(floored), [0.1, 0.5, 2.0], rtol=1e-10)
+    # Eigenvectors are kept (eq. 2.1.1): q^T S q is diagonal.
+    rotated = q.T @ floored @ q
+    np.testing.assert_allclose(rotated - np.diag(np.diag(rotated)), 0, atol=1e-12)
+    np.testing.assert_allclose(
+        np.linalg.eigvalsh(_gauss.tikhonov(cov, 0.1)),
+        [0.1 + 1e-8, 0.6, 2.1],
+        rtol=1e-10,
+    )
