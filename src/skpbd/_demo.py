@@ -37,8 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     X = t[:, None]
     candidates = range(2, 11)
     models = [
-        GMM(k, init_params="time", random_state=args.seed).fit(X, y)
-        for k in candidates
+        GMM(k, init_params="time", random_state=args.seed).fit(X, y) for k in candidates
     ]
     bics = [m.bic(X, y) for m in models]
     gmm = models[int(np.argmin(bics))]
@@ -46,7 +45,10 @@ def main(argv: list[str] | None = None) -> int:
         f"demonstrations: {len(demos)} x {demos[0].shape[0]} steps, "
         f"{y.shape[1]}-D positions"
     )
-    print("BIC by K: " + ", ".join(f"{k}: {b:.0f}" for k, b in zip(candidates, bics)))
+    print(
+        "BIC by K: "
+        + ", ".join(f"{k}: {b:.0f}" for k, b in zip(candidates, bics, strict=True))
+    )
     print(
         f"chosen K = {gmm.n_components} ({gmm.n_iter_} EM iterations, "
         f"mean log-likelihood {gmm.score(X, y):.3f})"
