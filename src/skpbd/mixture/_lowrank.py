@@ -24,6 +24,7 @@ Notation used in the comments (for one component, the index ``k`` dropped):
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import eigh
 
 from skpbd._gauss import LOG_2PI, inv_cholesky, log_det_from_cholesky
 
@@ -220,8 +221,8 @@ def init_from_resp(
     scatter ``S = U diag(l) U^T`` (Tipping & Bishop): ``sigma^2`` is the mean of the
     ``D - d`` smallest eigenvalues and ``Lambda = U_d diag(l_d - sigma^2)^{1/2}``.
     Diagonal noise then starts from ``diag(S - Lambda Lambda^T)``, which is
-    ``>= sigma^2 diag(U_d U_d^T) >= 0``. This forms the ``D x D`` scatter once,
-    ``O(N K D^2 + K D^3)``.
+    ``>= sigma^2 diag(U_d U_d^T) >= 0``. This forms the ``D x D`` scatters once,
+    ``O(N K D^2)``, and extracts their ``d`` leading eigenpairs.
 
     Parameters
     ----------
@@ -238,20 +239,26 @@ def init_from_resp(
         As in ``m_step``.
     """
     nk, means, diff = _weighted_stats(x, resp)
-    scatter = np.einsum("kn,kni,knj->kij", resp.T, diff, diff) / nk[:, None, None]
-    eigval, eigvec = np.linalg.eigh(scatter)  # ascending
-    eigval = np.maximum(eigval, 0.0)
+    weighted = diff * resp.T[:, :, None]
+    scatter = np.swapaxes(weighted, -1, -2) @ diff / nk[:, None, None]
     n_features = x.shape[1]
-    sigma2 = eigval[:, : n_features - n_factors].mean(axis=-1)
-    top_val = eigval[:, n_features - n_factors :]
-    top_vec = eigvec[:, :, n_features - n_factors :]
+    top = [n_features - n_factors, n_features - 1]
+    # Only the d leading eigenpairs are needed. scipy's subset solver, one
+    # component at a time, measured 0.6 ms for five 50 x 50 scatters where the
+    # batched numpy.linalg.eigh took 12-80 ms (2 cores, OpenBLAS).
+    pairs = [eigh(s, subset_by_index=top) for s in scatter]
+    top_val = np.maximum(np.stack([val for val, _ in pairs]), 0.0)  # (K, d)
+    top_vec = np.stack([vec for _, vec in pairs])  # (K, D, d)
+    diag_s = np.diagonal(scatter, axis1=-2, axis2=-1)
+    # Mean of the D - d smallest eigenvalues, from the trace.
+    sigma2 = np.maximum(diag_s.sum(-1) - top_val.sum(-1), 0.0) / (
+        n_features - n_factors
+    )
     loadings = top_vec * np.sqrt(np.maximum(top_val - sigma2[:, None], 0.0))[:, None, :]
     if isotropic:
         residual = np.repeat(sigma2[:, None], n_features, axis=-1)
     else:
-        residual = np.diagonal(scatter, axis1=-2, axis2=-1) - np.einsum(
-            "kdi,kdi->kd", loadings, loadings
-        )
+        residual = diag_s - np.einsum("kdi,kdi->kd", loadings, loadings)
     return nk, means, loadings, _finish_noise(residual, isotropic, reg_covar, x)
 
 
