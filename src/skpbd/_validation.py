@@ -82,7 +82,9 @@ def fast_rows(estimator, X, n_columns: int) -> np.ndarray:
         and X.shape[0] > 0
         and not hasattr(estimator, "feature_names_in_")
     ):
-        if not np.isfinite(X).all():
+        # A finite sum proves every entry finite (NaN and inf propagate); only
+        # when it is not (or it overflowed) is each entry looked at.
+        if not np.isfinite(X.sum()) and not np.isfinite(X).all():
             raise ValueError("Input X contains NaN or infinity.")
         return X
     return validate_data(estimator, X, reset=False, dtype=np.float64)
