@@ -2,5 +2,6 @@
 
 from ._em import BaseMixture, ConditionalMixture
 from ._gmm import GMM
+from ._tpgmm import TPGMM
 
-__all__ = ["GMM", "BaseMixture", "ConditionalMixture"]
+__all__ = ["GMM", "BaseMixture", "ConditionalMixture", "TPGMM"]
