@@ -1,0 +1,215 @@
+"""Speed of GMM (EM, score_samples) and GMR against scikit-learn and gmr (issue 2).
+
+Run from the repository root::
+
+    python benchmarks/bench_gmm.py [--repeat R]
+
+Every comparison runs both sides in this one process on the same data and the
+same model, interleaved repeat by repeat, and prints medians, the min-max spread
+and the ratio of the medians next to the goal:
+
+1. EM, full covariance, N=20,000, D=4, K=10, both started from the same weights,
+   means and precisions: time per iteration = (fit with M2 iterations - fit with
+   M1 iterations) / (M2 - M1), with ``tol=0`` so that both run exactly that many
+   iterations; the fixed costs (validation, initialization, final steps) cancel.
+   The log-likelihoods after M2 iterations must agree. Goal: >= 4x.
+2. ``score_samples`` on 100,000 x 4 with the fitted K=10 model. Goal: >= 4x.
+3. GMR mean and covariance for 10,000 queries (1 input, 3 outputs, K=10) against
+   ``gmr``'s means-only ``GMM.predict`` on the same model. Goal: >= 4x.
+4. One query (a (1, 1) float64 ndarray) of ``predict(..., return_cov=True)``,
+   microseconds per call, and ``gmr``'s per-query time. Goal: <= 20 us.
+
+Memory is measured by ``bench_gmm_memory.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+
+import numpy as np
+from _timing import blas_line, interleaved, median, spread
+from gmr import GMM as GmrGMM
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+
+from skpbd.mixture import GMM
+
+K = 10
+
+
+def mixture_data(n: int, d: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` samples of one fixed K-component mixture with random covariances.
+
+    The mixture depends on ``d`` only; ``rng`` draws the samples.
+    """
+    params = np.random.default_rng(12345)
+    centers = params.normal(scale=4.0, size=(K, d))
+    factors = 0.5 * params.normal(size=(K, d, d)) + np.eye(d)
+    labels = rng.integers(K, size=n)
+    noise = rng.normal(size=(n, d))
+    return centers[labels] + np.einsum("nij,nj->ni", factors[labels], noise)
+
+
+def common_start(X: np.ndarray, rng: np.random.Generator) -> dict:
+    """One starting point for both libraries: K data points as means, equal
+    weights, the inverse data covariance as every precision."""
+    d = X.shape[1]
+    precision = np.linalg.inv(np.cov(X.T))
+    return {
+        "weights_init": np.full(K, 1.0 / K),
+        "means_init": X[rng.choice(len(X), K, replace=False)],
+        "precisions_init": np.broadcast_to(precision, (K, d, d)).copy(),
+    }
+
+
+def bench_em(X, start, repeat, m1=5, m2=45):
+    def fit(cls, m):
+        # init_params='random' is the cheapest initialization; both libraries
+        # then overwrite it with the user start.
+        return cls(
+            n_components=K,
+            covariance_type="full",
+            tol=0.0,
+            max_iter=m,
+            init_params="random",
+            random_state=0,
+            **start,
+        ).fit(X)
+
+    times = interleaved(
+        {
+            (name, m): (lambda cls=cls, m=m: fit(cls, m))
+            for name, cls in (("ours", GMM), ("sklearn", GaussianMixture))
+            for m in (m1, m2)
+        },
+        repeat=repeat,
+    )
+    per_iter = {
+        name: [
+            (b - a) / (m2 - m1)
+            for a, b in zip(times[name, m1], times[name, m2], strict=True)
+        ]
+        for name in ("ours", "sklearn")
+    }
+    ours, theirs = fit(GMM, m2), fit(GaussianMixture, m2)
+    ll_ours, ll_sk = ours.score(X), theirs.score(X)
+    print(f"1. EM full, N={len(X)}, D={X.shape[1]}, K={K}, iterations {m1}->{m2}")
+    for name in ("ours", "sklearn"):
+        print(f"   {name:8s} per iteration {spread(per_iter[name])}")
+    ratio = median(per_iter["sklearn"]) / median(per_iter["ours"])
+    print(f"   ratio sklearn/ours {ratio:.1f}x  (goal >= 4x)")
+    print(
+        f"   mean log-likelihood after {m2} iterations: ours {ll_ours:.12f}, "
+        f"sklearn {ll_sk:.12f}, rel. diff {abs(ll_ours - ll_sk) / abs(ll_sk):.1e}; "
+        f"lower_bound_ rel. diff "
+        f"{abs(ours.lower_bound_ - theirs.lower_bound_) / abs(theirs.lower_bound_):.1e}"
+    )
+    print(
+        "   max |means diff| "
+        f"{np.abs(ours.means_ - theirs.means_).max():.1e}, max |cov diff| "
+        f"{np.abs(ours.covariances_ - theirs.covariances_).max():.1e}"
+    )
+    return ours, theirs
+
+
+def bench_score_samples(ours, theirs, Xq, repeat):
+    times = interleaved(
+        {
+            "ours": lambda: ours.score_samples(Xq),
+            "sklearn": lambda: theirs.score_samples(Xq),
+        },
+        repeat=repeat,
+    )
+    diff = np.abs(ours.score_samples(Xq) - theirs.score_samples(Xq)).max()
+    print(f"2. score_samples {Xq.shape[0]} x {Xq.shape[1]}, K={K}")
+    for name in times:
+        print(f"   {name:8s} {spread(times[name])}")
+    ratio = median(times["sklearn"]) / median(times["ours"])
+    print(f"   ratio sklearn/ours {ratio:.1f}x  (goal >= 4x); max |diff| {diff:.1e}")
+
+
+def gmr_model(rng):
+    """A K=10 joint model of [t, y] with 1 input and 3 outputs, and gmr's copy."""
+    t = rng.uniform(0.0, 1.0, size=5000)
+    y = np.c_[np.sin(2 * np.pi * t), np.cos(2 * np.pi * t), t**2]
+    y += 0.05 * rng.normal(size=y.shape)
+    ours = GMM(n_components=K, init_params="time", random_state=0).fit(t[:, None], y)
+    theirs = GmrGMM(
+        n_components=K,
+        priors=ours.weights_,
+        means=ours.means_,
+        covariances=ours.covariances_,
+    )
+    return ours, theirs
+
+
+def bench_gmr(ours, theirs, repeat, n_queries=10_000):
+    t_q = np.linspace(-0.1, 1.1, n_queries)[:, None]
+    inputs = np.array([0])
+    times = interleaved(
+        {
+            "ours (mean+cov)": lambda: ours.predict(t_q, return_cov=True),
+            "gmr (mean only)": lambda: theirs.predict(inputs, t_q),
+        },
+        repeat=repeat,
+    )
+    mean, cov = ours.predict(t_q, return_cov=True)
+    mean_diff = np.abs(mean - theirs.predict(inputs, t_q)).max()
+    # Covariance oracle on a few queries: gmr's conditional mixture collapsed to
+    # one Gaussian (moment matching, eq. 3.0.14).
+    picks = np.linspace(0, n_queries - 1, 7).astype(int)
+    cov_diff = max(
+        np.abs(cov[i] - theirs.condition(inputs, t_q[i]).to_mvn().covariance).max()
+        for i in picks
+    )
+    print(f"3. GMR {n_queries} queries, 1 input -> 3 outputs, K={K}")
+    for name in times:
+        print(f"   {name:16s} {spread(times[name])}")
+    ratio = median(times["gmr (mean only)"]) / median(times["ours (mean+cov)"])
+    print(
+        f"   ratio gmr/ours {ratio:.1f}x  (goal >= 4x); max |mean diff| "
+        f"{mean_diff:.1e}; max |cov diff| on {len(picks)} queries {cov_diff:.1e}"
+    )
+
+
+def bench_online(ours, theirs, repeat):
+    x = np.array([[0.37]])
+    inputs = np.array([0])
+    ours_t = interleaved(
+        {"ours": lambda: ours.predict(x, return_cov=True)},
+        repeat=repeat,
+        number=5000,
+    )["ours"]
+    gmr_t = interleaved(
+        {"gmr": lambda: theirs.predict(inputs, x)}, repeat=repeat, number=200
+    )["gmr"]
+    mean, cov = ours.predict(x, return_cov=True)
+    batch_mean, batch_cov = ours.predict(np.repeat(x, 2, axis=0), return_cov=True)
+    agree = max(np.abs(mean - batch_mean[:1]).max(), np.abs(cov - batch_cov[:1]).max())
+    print("4. online: one (1, 1) float64 query, predict(return_cov=True)")
+    print(f"   ours          {spread(ours_t, 1e6, 'us')} per call (goal <= 20 us)")
+    print(f"   gmr mean only {spread(gmr_t, 1e6, 'us')} per call")
+    print(
+        f"   ratio gmr/ours {median(gmr_t) / median(ours_t):.0f}x; one-row lane vs "
+        f"batch path max |diff| {agree:.1e}"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=7, help="repeats per timing")
+    args = parser.parse_args()
+    warnings.simplefilter("ignore", ConvergenceWarning)  # tol=0 runs never converge
+    print(blas_line())
+    rng = np.random.default_rng(0)
+    X = mixture_data(20_000, 4, rng)
+    ours, theirs = bench_em(X, common_start(X, rng), args.repeat)
+    bench_score_samples(ours, theirs, mixture_data(100_000, 4, rng), args.repeat)
+    ours_gmr, theirs_gmr = gmr_model(rng)
+    bench_gmr(ours_gmr, theirs_gmr, args.repeat)
+    bench_online(ours_gmr, theirs_gmr, args.repeat)
+
+
+if __name__ == "__main__":
+    main()
