@@ -1,5 +1,15 @@
-"""Minimal-intervention control (report sections 4 and 5)."""
+"""Minimal-intervention control (report sections 4 and 5).
 
+Riccati solvers (:func:`solve_continuous_are`, :func:`solve_finite_horizon_lqr`,
+:func:`double_integrator_gains`), the :class:`LQRImpedance` transformer that turns
+GMR means and covariances into stiffness and damping, and the spring-damper
+dynamics around an attractor path (:func:`attractor_path`, :func:`simulate`,
+:class:`AttractorTransformer`).
+"""
+
+from ._attractor import AttractorTransformer
+from ._dynamics import Trajectory, attractor_path, simulate
+from ._impedance import ImpedanceGains, LQRImpedance
 from ._riccati import (
     FiniteHorizonSolution,
     double_integrator,
@@ -9,9 +19,15 @@ from ._riccati import (
 )
 
 __all__ = [
+    "AttractorTransformer",
     "FiniteHorizonSolution",
+    "ImpedanceGains",
+    "LQRImpedance",
+    "Trajectory",
+    "attractor_path",
     "double_integrator",
     "double_integrator_gains",
+    "simulate",
     "solve_continuous_are",
     "solve_finite_horizon_lqr",
 ]

@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy import linalg
+from scipy.linalg import lapack
 from scipy.sparse.csgraph import connected_components
 
 from ._checks import (
@@ -361,27 +362,32 @@ def double_integrator(n_dims: int) -> tuple[np.ndarray, np.ndarray]:
     return np.block([[zero, eye], [zero, zero]]), np.vstack([zero, eye])
 
 
-def _gains_from_eig(eigvec, kp_eig, velocity_cost, r_chol):
+def _gains_from_eig(eigvec, kp_eig, velocity_cost, similarity=None):
     """Assemble the closed-form gains from the eigenpairs of ``M^{1/2}``.
 
     In the coordinates ``z = L^T x`` (``R = L L^T``) the control cost is ``|w|^2``
     and the position cost ``M = L^{-1} Q L^{-T} = W diag(m) W^T``; the problem then
     decouples along ``W`` into scalar double integrators whose ARE gives
     ``kp = sqrt(m)`` and ``kv = sqrt(2 kp + qv)``. Back in ``x``:
-    ``K = L^{-T} W diag(k) W^T L^T``.
+    ``K = L^{-T} W diag(k) W^T L^T``; ``similarity`` is ``(L^{-T}, L^T)``, or
+    None for a scalar ``R`` (then the gains are symmetric).
     """
+    # K = (W k^{1/2})(W k^{1/2})^T: one product per gain, symmetric by
+    # construction; both gains in one stacked matmul.
     kv_eig = np.sqrt(2.0 * kp_eig + velocity_cost)
-    wt = np.swapaxes(eigvec, -1, -2)
-    kp = (eigvec * kp_eig[..., None, :]) @ wt
-    kv = (eigvec * kv_eig[..., None, :]) @ wt
-    if r_chol is None:  # symmetric gains, exactly
-        return 0.5 * (kp + np.swapaxes(kp, -1, -2)), 0.5 * (
-            kv + np.swapaxes(kv, -1, -2)
-        )
-    # L^{-T} K L^T; L^{-T} is formed once (D x D, triangular) and broadcast.
+    roots = np.sqrt(np.concatenate([kp_eig, kv_eig])).reshape(2, *kp_eig.shape)
+    half = eigvec[None] * roots[..., None, :]
+    kp, kv = half @ half.swapaxes(-1, -2)
+    if similarity is None:
+        return kp, kv
+    left, right = similarity
+    return left @ kp @ right, left @ kv @ right
+
+
+def cost_similarity(r_chol: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(L^{-T}, L^T)`` for ``R = L L^T``, used by ``_gains_from_eig``."""
     lt = r_chol.T
-    lt_inv = linalg.solve_triangular(lt, np.eye(lt.shape[0]), lower=False)
-    return lt_inv @ kp @ lt, lt_inv @ kv @ lt
+    return linalg.solve_triangular(lt, np.eye(lt.shape[0]), lower=False), lt
 
 
 def _control_cost_factor(control_cost, n_dims, velocity_cost):
@@ -453,24 +459,8 @@ def double_integrator_gains(
         q = 0.5 * (q + np.swapaxes(q, -1, -2))
     eigval, eigvec = np.linalg.eigh(q / r)
     kp_eig = np.sqrt(np.maximum(eigval, 0.0))
-    return _gains_from_eig(eigvec, kp_eig, qv / r, r_chol)
-
-
-def gains_from_covariance(
-    cov: np.ndarray, state_cost: float, r: float, r_chol, velocity_cost: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Closed-form gains for ``Q_t = state_cost * cov_t^{-1}`` (report section 5).
-
-    Uses ``M^{-1} = L^T cov L / state_cost``: the eigenvectors of the covariance
-    (or of ``L^T cov L``) are those of ``M``, and its eigenvalues invert, so no
-    inverse is formed. ``cov`` must already be validated as symmetric positive
-    definite; ``r``/``r_chol`` come from ``_control_cost_factor``.
-    """
-    if r_chol is not None:
-        cov = np.swapaxes(r_chol, -1, -2) @ cov @ r_chol
-    eigval, eigvec = np.linalg.eigh(cov)
-    kp_eig = np.sqrt(state_cost / (r * eigval))
-    return _gains_from_eig(eigvec, kp_eig, velocity_cost / r, r_chol)
+    similarity = None if r_chol is None else cost_similarity(r_chol)
+    return _gains_from_eig(eigvec, kp_eig, qv / r, similarity)
 
 
 # --------------------------------------------------------------------------------
@@ -547,7 +537,7 @@ def solve_finite_horizon_lqr(
     2 s_t^T xi + c``, ``M_t = R_t dt + Bd^T S_{t+1} Bd``:
 
     ``K_t = M_t^{-1} Bd^T S_{t+1} Ad``,
-    ``S_t = Q_t dt + (Ad - Bd K_t)^T S_{t+1} (Ad - Bd K_t) + K_t^T R_t dt K_t``,
+    ``S_t = Q_t dt + Ad^T S_{t+1} Ad - Ad^T S_{t+1} Bd K_t``,
     ``s_t = Q_t dt xi_hat_t + (Ad - Bd K_t)^T s_{t+1}``,
     ``u_t = -K_t xi_t + M_t^{-1} Bd^T s_{t+1} = K_t e_t + f_t``.
 
@@ -636,35 +626,45 @@ def solve_finite_horizon_lqr(
 def _backward_pass(ad, bd, q, r, ref, p_final) -> FiniteHorizonSolution:
     """Dynamic-programming recursion of ``solve_finite_horizon_lqr``.
 
-    A loop over time is intrinsic here: ``S_t`` depends on ``S_{t+1}``.
+    A loop over time is intrinsic here: ``S_t`` depends on ``S_{t+1}``. The step
+    is written with as few small-matrix calls as possible (their overhead, not
+    their flops, dominates): ``G = Bd^T S Ad``, ``M [K, k] = [G, Bd^T s]`` by one
+    Cholesky solve, ``S_t = Q_t dt + Ad^T S Ad - G^T K`` (the standard form of
+    the update above, symmetrized) and ``s_t = Q_t dt xi_hat_t + Ad^T s - K^T
+    Bd^T s``.
     """
     n_t, n = ref.shape
     m = bd.shape[1]
     gains = np.empty((n_t, m, n))
-    ff = np.empty((n_t, m))
+    k_ff = np.empty((n_t, m))
     s_mat = np.empty((n_t + 1, n, n))
     s_vec = np.empty((n_t + 1, n))
     s_mat[n_t] = p_final
     s_vec[n_t] = p_final @ ref[-1]
+    q_ref = np.einsum("tij,tj->ti", q, ref)
     s, v = s_mat[n_t], s_vec[n_t]
-    bd_t = bd.T
-    rhs = np.empty((n + 1, m))
+    ad_t = ad.T
+    rhs = np.empty((m, n + 1))
     for t in range(n_t - 1, -1, -1):
         sb = s @ bd
-        mmat = r[t] + bd_t @ sb
-        rhs[:n] = ad.T @ sb
-        rhs[n] = v @ bd
-        # One solve gives K_t and k_t = M^{-1} Bd^T s_{t+1}; M is symmetric.
-        sol = np.linalg.solve(mmat, rhs.T)
+        rhs[:, :n] = sb.T @ ad
+        g_vec = v @ bd
+        rhs[:, n] = g_vec
+        _, sol, info = lapack.dposv(r[t] + bd.T @ sb, rhs)
+        if info != 0:
+            raise ValueError(
+                f"R_t dt + Bd^T P_{{t+1}} Bd is not positive definite at step {t}; "
+                "the costs are too ill-conditioned."
+            )
         k_fb = sol[:, :n]
-        acl = ad - bd @ k_fb
-        s = q[t] + acl.T @ s @ acl + k_fb.T @ r[t] @ k_fb  # Joseph form: stays PSD
+        s = q[t] + ad_t @ s @ ad - rhs[:, :n].T @ k_fb
         s = 0.5 * (s + s.T)
-        v = q[t] @ ref[t] + acl.T @ v
+        v = q_ref[t] + ad_t @ v - k_fb.T @ g_vec
         gains[t] = k_fb
-        ff[t] = sol[:, n] - k_fb @ ref[t]
+        k_ff[t] = sol[:, n]
         s_mat[t] = s
         s_vec[t] = v
+    feedforward = k_ff - np.einsum("tij,tj->ti", gains, ref)
     ref_ext = np.vstack([ref, ref[-1:]])
     offset = s_vec - np.einsum("tij,tj->ti", s_mat, ref_ext)
-    return FiniteHorizonSolution(gains, ff, s_mat, offset)
+    return FiniteHorizonSolution(gains, feedforward, s_mat, offset)

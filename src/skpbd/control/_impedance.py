@@ -1,0 +1,377 @@
+"""``LQRImpedance``: stiffness and damping from a GMR reference (report section 5).
+
+The rows produced by a mixture's ``transform`` hold the GMR mean and covariance
+``[mu_t, vec(Sigma_t)]`` of ``D`` outputs at ``N`` time steps. The transformer
+weights tracking errors with the precision ``Q_t = state_cost * Sigma_t^{-1}``
+(minimal intervention: stiff where the demonstrations agree, compliant where they
+vary) and returns the LQR gains of the double integrator ``x'' = u``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy import linalg
+from scipy.linalg import lapack
+from sklearn.base import BaseEstimator, TransformerMixin
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from .._validation import check_choice, fast_rows
+from ._checks import EPS, SYMMETRY_RTOL, as_real_array, cost_matrix, positive_scalar
+from ._riccati import (
+    _gains_from_eig,
+    cost_similarity,
+    double_integrator,
+    solve_continuous_are,
+    solve_finite_horizon_lqr,
+)
+
+__all__ = ["ImpedanceGains", "LQRImpedance"]
+
+
+class ImpedanceGains(NamedTuple):
+    """Gains of ``u_t = Kp_t (x_hat_t - x_t) - Kv_t x'_t + F_t`` (eq. 5.1.31).
+
+    Attributes
+    ----------
+    stiffness : ndarray of shape (N, D, D)
+        ``Kp_t``.
+    damping : ndarray of shape (N, D, D)
+        ``Kv_t``.
+    feedforward : ndarray of shape (N, D) or None
+        ``F_t``; None unless the estimator was built with ``feedforward=True``.
+    """
+
+    stiffness: np.ndarray
+    damping: np.ndarray
+    feedforward: np.ndarray | None
+
+
+def _n_dims_from_width(width: int) -> int:
+    """``D`` such that ``D + D**2 == width``; ValueError otherwise."""
+    d = int(round((np.sqrt(1 + 4 * width) - 1) / 2))
+    if d < 1 or d + d * d != width:
+        raise ValueError(
+            "X must have D + D**2 columns (rows [mean, vec(cov)] as produced by a "
+            f"mixture's transform: 2, 6, 12, 20, ...); got {width} columns."
+        )
+    return d
+
+
+class LQRImpedance(TransformerMixin, BaseEstimator):
+    """Minimal-intervention stiffness and damping from GMR means and covariances.
+
+    Each input row ``[mu_t, vec(Sigma_t)]`` (``D + D**2`` columns, ``vec``
+    row-major, as returned by the mixtures' ``transform``) defines the tracking
+    cost ``(x_hat - x)^T Q_t (x_hat - x) + velocity_cost |x'|^2 + u^T R u`` of the
+    double integrator ``x'' = u`` (eq. 5.0.2, 5.0.3, 5.1.1) with
+    ``Q_t = state_cost * Sigma_t^{-1}`` and ``x_hat_t = mu_t``. The controller is
+    ``u_t = Kp_t (mu_t - x) - Kv_t x' + F_t`` (eq. 5.1.31).
+
+    Parameters
+    ----------
+    horizon : {"infinite", "finite"}, default="infinite"
+        ``"infinite"``: every row is solved on its own through the algebraic
+        Riccati equation (eq. 5.0.3), which assumes the current precision holds
+        forever; batched in closed form (eq. 5.2.10) whenever the closed form
+        exists (see ``velocity_cost``). ``"finite"``: the rows are consecutive time
+        steps ``dt`` apart and the time-varying tracking problem (eq. 5.0.2) is
+        solved by the backward Riccati recursion with feedforward
+        (``solve_finite_horizon_lqr``); the gains anticipate changes in precision
+        and fade to the terminal cost at the end.
+    dt : float, default=0.01
+        Time step between rows; used by the finite horizon only.
+    control_cost : float or array-like of shape (D, D), default=1.0
+        ``R``: ``r > 0`` (``r I``) or a symmetric positive definite matrix.
+    state_cost : float, default=1.0
+        Scale of the precision ``Q_t``. The gains depend on ``state_cost /
+        control_cost`` only (stiffness grows as its square root).
+    velocity_cost : float or array-like of shape (D, D), default=0.0
+        Weight ``Qv`` on the velocity (its reference is zero, as in eq. 5.0.3); a
+        scalar means ``qv I``. The infinite horizon stays in closed form for a
+        scalar ``qv`` with a scalar ``control_cost`` (any ``Qv`` commuting with
+        ``Q_t`` would do); other combinations solve one ARE per row.
+    terminal_cost : float, default=0.0
+        Finite horizon only: ``P_T = terminal_cost * diag(Q_{N-1}, Qv)``. Zero
+        lets the gains vanish at the end (the compliant end state of section 5).
+    feedforward : bool, default=False
+        Append the feedforward ``F_t`` (``D`` columns). It is zero for the infinite
+        horizon, whose cost holds the target fixed.
+
+    Attributes
+    ----------
+    n_features_in_ : int
+        ``D + D**2``.
+    feature_names_in_ : ndarray of shape (n_features_in_,)
+        Only when fitted on a DataFrame with string column names.
+    n_dims_ : int
+        ``D``.
+
+    See Also
+    --------
+    skpbd.control.double_integrator_gains : the closed form on precisions.
+    skpbd.control.simulate : roll out the resulting controller.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.control import LQRImpedance
+    >>> rows = np.array([[0.0, 0.25], [1.0, 0.01]])  # D = 1: [mean, variance]
+    >>> gains = LQRImpedance(control_cost=0.01).fit(rows).gains(rows)
+    >>> gains.stiffness[:, 0, 0]
+    array([ 20., 100.])
+    >>> np.allclose(gains.damping, np.sqrt(2 * gains.stiffness))
+    True
+    """
+
+    def __init__(
+        self,
+        horizon: str = "infinite",
+        dt: float = 0.01,
+        control_cost: float | np.ndarray = 1.0,
+        state_cost: float = 1.0,
+        velocity_cost: float | np.ndarray = 0.0,
+        terminal_cost: float = 0.0,
+        feedforward: bool = False,
+    ):
+        self.horizon = horizon
+        self.dt = dt
+        self.control_cost = control_cost
+        self.state_cost = state_cost
+        self.velocity_cost = velocity_cost
+        self.terminal_cost = terminal_cost
+        self.feedforward = feedforward
+
+    # ------------------------------------------------------------------ fitting
+
+    def fit(self, X, y=None):
+        """Check the parameters and the width of ``X``; learn nothing else.
+
+        Parameters
+        ----------
+        X : array-like of shape (N, D + D**2)
+        y : ignored
+
+        Returns
+        -------
+        self
+        """
+        X = validate_data(self, X, dtype=np.float64)
+        d = _n_dims_from_width(X.shape[1])
+        self._set_costs(d)
+        self._transpose_index = np.arange(d * d).reshape(d, d).T.ravel()
+        self.n_dims_ = d
+        return self
+
+    def _set_costs(self, d: int) -> None:
+        """Validate the hyper-parameters for ``D = d``; cache what transform needs."""
+        check_choice(self.horizon, "horizon", ("infinite", "finite"))
+        positive_scalar(self.dt, "dt")
+        self._state_cost = positive_scalar(self.state_cost, "state_cost")
+        positive_scalar(self.terminal_cost, "terminal_cost", allow_zero=True)
+        if not isinstance(self.feedforward, (bool, np.bool_)):
+            raise ValueError(f"feedforward must be a bool; got {self.feedforward!r}.")
+        r = as_real_array(self.control_cost, "control_cost")
+        self._r_matrix = cost_matrix(r, d, "control_cost", definite=True)
+        qv = as_real_array(self.velocity_cost, "velocity_cost")
+        self._qv_matrix = cost_matrix(qv, d, "velocity_cost", definite=False)
+        self._closed_form = qv.ndim == 0 and (r.ndim == 0 or float(qv) == 0.0)
+        # Closed form: scalar r -> eigh(cov); matrix R = L L^T -> eigh(L^T cov L).
+        self._r_scalar = float(r) if r.ndim == 0 else 1.0
+        self._r_chol = None if r.ndim == 0 else np.linalg.cholesky(self._r_matrix)
+        self._similarity = None if r.ndim == 0 else cost_similarity(self._r_chol)
+        self._qv_scaled = float(qv) / self._r_scalar if qv.ndim == 0 else None
+
+    # ---------------------------------------------------------------- transform
+
+    def gains(self, X) -> ImpedanceGains:
+        """Stiffness, damping (and feedforward) as stacked matrices.
+
+        Parameters
+        ----------
+        X : array-like of shape (N, D + D**2)
+            Rows ``[mean, vec(cov)]``; every covariance symmetric positive
+            definite.
+
+        Returns
+        -------
+        ImpedanceGains
+        """
+        if not hasattr(self, "n_dims_"):
+            check_is_fitted(self)
+        X = fast_rows(self, X, self.n_features_in_)
+        d = self.n_dims_
+        if len(X) == 1 and self._closed_form and self.horizon == "infinite":
+            kp, kv = self._row_gains(X[0])
+            ff = np.zeros((1, d)) if self.feedforward else None
+            return ImpedanceGains(kp[None], kv[None], ff)
+        mean = X[:, :d]
+        cov = X[:, d:].reshape(-1, d, d)
+        cov = self._checked_covariances(cov)
+        if self.horizon == "finite":
+            return self._finite(mean, cov)
+        if self._closed_form:
+            if self._r_chol is not None:
+                cov = self._r_chol.T @ cov @ self._r_chol
+            eigval, eigvec = self._eigh_spd(cov)
+            kp_eig = np.sqrt(self._state_cost / (self._r_scalar * eigval))
+            kp, kv = _gains_from_eig(eigvec, kp_eig, self._qv_scaled, self._similarity)
+        else:
+            kp, kv = self._per_row_are(cov)
+        ff = np.zeros((len(X), d)) if self.feedforward else None
+        return ImpedanceGains(kp, kv, ff)
+
+    def transform(self, X) -> np.ndarray:
+        """Gains as rows ``[vec(Kp_t), vec(Kv_t)(, F_t)]`` (row-major ``vec``).
+
+        Parameters
+        ----------
+        X : array-like of shape (N, D + D**2)
+
+        Returns
+        -------
+        ndarray of shape (N, 2 D**2) or (N, 2 D**2 + D)
+            Column names from :meth:`get_feature_names_out`.
+        """
+        kp, kv, ff = self.gains(X)
+        cols = [kp.reshape(len(kp), -1), kv.reshape(len(kv), -1)]
+        if ff is not None:
+            cols.append(ff)
+        return np.hstack(cols)
+
+    def get_feature_names_out(self, input_features=None) -> np.ndarray:
+        """``stiffness_i_j``, ``damping_i_j`` (and ``feedforward_i``) names.
+
+        ``i``, ``j`` are the names of the first ``D`` input features (the GMR
+        outputs of a preceding mixture) when known, else ``x0``, ``x1``, ...
+        """
+        check_is_fitted(self)
+        d = self.n_dims_
+        if input_features is None:
+            input_features = getattr(self, "feature_names_in_", None)
+        if input_features is None:
+            names = [f"x{i}" for i in range(d)]
+        else:
+            input_features = np.asarray(input_features, dtype=object)
+            if input_features.shape != (self.n_features_in_,):
+                raise ValueError(
+                    f"input_features must have {self.n_features_in_} names; got "
+                    f"{input_features.shape}."
+                )
+            names = [str(f) for f in input_features[:d]]
+        out = [f"stiffness_{a}_{b}" for a in names for b in names]
+        out += [f"damping_{a}_{b}" for a in names for b in names]
+        if self.feedforward:
+            out += [f"feedforward_{a}" for a in names]
+        return np.asarray(out, dtype=object)
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.transformer_tags.preserves_dtype = ["float64"]
+        return tags
+
+    # ----------------------------------------------------------------- helpers
+
+    @staticmethod
+    def _checked_covariances(cov: np.ndarray) -> np.ndarray:
+        """Refuse covariance blocks that are not symmetric (naming the row).
+
+        ``|C - C^T|_F <= 1e-8 |C|_F`` is accepted; the eigensolvers then read the
+        lower triangle, as does the one-row lane.
+        """
+        diff = cov - cov.swapaxes(1, 2)
+        bad = np.einsum("nij,nij->n", diff, diff) > SYMMETRY_RTOL**2 * np.einsum(
+            "nij,nij->n", cov, cov
+        )
+        if bad.any():
+            raise ValueError(
+                f"X row {int(np.argmax(bad))}: the covariance block is not symmetric."
+            )
+        return cov
+
+    @staticmethod
+    def _eigh_spd(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Eigenpairs of stacked covariances, refusing any that is not SPD."""
+        eigval, eigvec = np.linalg.eigh(cov)
+        # Positive definite to working precision: lambda_min > D eps lambda_max.
+        bad = eigval[:, 0] <= cov.shape[-1] * EPS * np.abs(eigval[:, -1])
+        if bad.any():
+            raise ValueError(
+                f"X row {int(np.argmax(bad))}: the covariance block is not "
+                "symmetric positive definite."
+            )
+        return eigval, eigvec
+
+    def _row_gains(self, row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closed-form gains of one row: the online fast lane (a few microseconds).
+
+        The same arithmetic as the batched path on 2-D arrays, with LAPACK's
+        ``dsyev`` called directly (``numpy.linalg.eigh`` costs more in argument
+        handling than in arithmetic for a 3 x 3 matrix).
+        """
+        d = self.n_dims_
+        flat = row[d:]
+        diff = flat - flat[self._transpose_index]
+        if diff @ diff > SYMMETRY_RTOL**2 * (flat @ flat):
+            raise ValueError("X row 0: the covariance block is not symmetric.")
+        cov = flat.reshape(d, d)
+        if self._r_chol is not None:
+            cov = self._r_chol.T @ cov @ self._r_chol
+        eigval, eigvec, info = lapack.dsyev(cov, lower=1)
+        if info != 0 or not eigval[0] > d * EPS * abs(eigval[-1]):
+            raise ValueError(
+                "X row 0: the covariance block is not symmetric positive definite."
+            )
+        kp_eig = np.sqrt(self._state_cost / (self._r_scalar * eigval))
+        return _gains_from_eig(eigvec, kp_eig, self._qv_scaled, self._similarity)
+
+    def _precisions(self, cov: np.ndarray) -> np.ndarray:
+        """``Q_t = state_cost * Sigma_t^{-1}`` from the eigenpairs (no inverse)."""
+        eigval, eigvec = self._eigh_spd(cov)
+        half = eigvec * np.sqrt(self._state_cost / eigval)[:, None, :]
+        return half @ half.swapaxes(1, 2)
+
+    def _state_costs(self, cov: np.ndarray) -> np.ndarray:
+        """``diag(Q_t, Qv)`` of the double-integrator state, shape (N, 2D, 2D)."""
+        d = self.n_dims_
+        q = np.zeros((len(cov), 2 * d, 2 * d))
+        q[:, :d, :d] = self._precisions(cov)
+        q[:, d:, d:] = self._qv_matrix
+        return q
+
+    def _per_row_are(self, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One ARE per row: the velocity cost has no closed form here."""
+        d = self.n_dims_
+        a, b = double_integrator(d)
+        q = self._state_costs(cov)
+        kp = np.empty((len(cov), d, d))
+        kv = np.empty((len(cov), d, d))
+        rhs_op = linalg.cho_factor(self._r_matrix)
+        for t in range(len(cov)):
+            p = solve_continuous_are(a, b, q[t], self._r_matrix)
+            k = linalg.cho_solve(rhs_op, b.T @ p)  # K = R^{-1} B^T P
+            kp[t], kv[t] = k[:, :d], k[:, d:]
+        return kp, kv
+
+    def _finite(self, mean: np.ndarray, cov: np.ndarray) -> ImpedanceGains:
+        """Backward recursion over the rows taken as consecutive time steps."""
+        d = self.n_dims_
+        a, b = double_integrator(d)
+        q = self._state_costs(cov)
+        ref = np.hstack([mean, np.zeros_like(mean)])  # [x_hat_t, 0]
+        sol = solve_finite_horizon_lqr(
+            a,
+            b,
+            q,
+            self._r_matrix,
+            dt=self.dt,
+            reference=ref,
+            terminal_cost=self.terminal_cost * q[-1],
+        )
+        ff = sol.feedforward if self.feedforward else None
+        return ImpedanceGains(
+            np.ascontiguousarray(sol.gains[:, :, :d]),
+            np.ascontiguousarray(sol.gains[:, :, d:]),
+            ff,
+        )
