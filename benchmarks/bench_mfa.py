@@ -4,23 +4,28 @@ Data: D=50, N=1000 training samples (and 5000 held-out) drawn from a 5-component
 mixture of factor analyzers with 4 factors each. Fitted: ``skpbd.mixture.MFA``
 (K=5, d=4, diagonal and isotropic noise), ``skpbd.mixture.GMM`` (full) and
 ``sklearn.mixture.GaussianMixture`` (full), all with the same k-means
-initialization, ``tol=1e-3`` and ``max_iter=200``; one EM iteration of each
-fitted model is timed on its own (iteration counts differ). Also times one E-step
-(the component log-likelihoods) through the low-rank structure against the dense
-Cholesky log-density on the reconstructed covariances.
+initialization, ``tol=1e-3`` and ``max_iter=200``. Printed, with medians over
+repeats (interleaved, see ``_timing.py``) and ratios to the skpbd full GMM:
 
-Prints medians of repeated runs and ratios against the full GMM baseline.
+1. the whole fit, its iteration count and the train / held-out mean
+   log-likelihoods (against that of the generating model);
+2. one EM iteration of each fitted skpbd model (E-step + M-step through the
+   engine's hooks), since iteration counts differ and the k-means
+   initialization dominates the variance of whole fits;
+3. one E-step's component log-likelihoods for D = 50, 200, 500: the Woodbury /
+   determinant-lemma form against the dense Cholesky log-density on the
+   reconstructed covariances (``O(N K D d)`` against ``O(N K D^2 + K D^3)``).
 
-Run ``python benchmarks/bench_mfa.py [--repeats R]``.
+Run from the repository root: ``python benchmarks/bench_mfa.py [--repeat R]``.
 """
 
 from __future__ import annotations
 
 import argparse
-import timeit
 import warnings
 
 import numpy as np
+from _timing import blas_line, interleaved, median, spread
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
@@ -53,122 +58,109 @@ def make_data(seed: int = 0) -> tuple[np.ndarray, np.ndarray, float]:
     return x[:N_TRAIN], test, true_score
 
 
-def models() -> dict:
-    common = {"n_components": N_COMPONENTS, "max_iter": 200, "tol": 1e-3}
+def models(**params) -> dict:
+    common = {"n_components": N_COMPONENTS, "random_state": 0, **params}
     return {
-        "GMM full (skpbd, baseline)": lambda: GMM(random_state=0, **common),
-        "GaussianMixture full (sklearn)": lambda: GaussianMixture(
-            random_state=0, **common
-        ),
-        "MFA d=4 diagonal": lambda: MFA(n_factors=N_FACTORS, random_state=0, **common),
+        "GMM full (skpbd, baseline)": lambda: GMM(**common),
+        "GaussianMixture full (sklearn)": lambda: GaussianMixture(**common),
+        "MFA d=4 diagonal": lambda: MFA(n_factors=N_FACTORS, **common),
         "MFA d=4 isotropic": lambda: MFA(
-            n_factors=N_FACTORS, noise="isotropic", random_state=0, **common
+            n_factors=N_FACTORS, noise="isotropic", **common
         ),
     }
 
 
-def _em_iteration_time(model, train, repeats: int) -> float:
-    """Median time of one E-step + M-step of a fitted model (the engine's loop)."""
-    data = model._em_data(train)
-
-    def iteration():
-        model._m_step(data, model._e_step(data)[1])
-
-    number = 10
-    return float(np.median(timeit.repeat(iteration, number=number, repeat=repeats)))
+def _quiet_fit(make, train):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        return make().fit(train)
 
 
-def bench_fit(train, test, repeats: int) -> None:
-    rows = []
-    for name, make in models().items():
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            times = timeit.repeat(
-                lambda m=make: m().fit(train), number=1, repeat=repeats
-            )
-            model = make().fit(train)
-            score_train, score_test = model.score(train), model.score(test)
-            per_iter = (
-                _em_iteration_time(model, train, repeats) / 10
-                if hasattr(model, "_em_data")
-                else float("nan")
-            )
-        rows.append(
-            (
-                name,
-                float(np.median(times)),
-                model.n_iter_,
-                per_iter,
-                score_train,
-                score_test,
-            )
-        )
-    base_fit, base_iter = rows[0][1], rows[0][3]
-    print(
-        f"{'model':32s} {'fit [ms]':>9s} {'x base':>7s} {'iters':>6s} "
-        f"{'ms/iter':>8s} {'x base':>7s} {'train ll':>9s} {'test ll':>9s}"
+def bench_fit(train, test, repeat: int) -> None:
+    makers = models(max_iter=200, tol=1e-3)
+    times = interleaved(
+        {name: (lambda m=m: _quiet_fit(m, train)) for name, m in makers.items()},
+        repeat=repeat,
     )
-    for name, fit, n_iter, per_iter, train_ll, test_ll in rows:
+    base = median(times[next(iter(makers))])
+    print("1. fit to convergence (tol=1e-3)")
+    print(
+        f"   {'model':32s} {'fit ms [min-max]':>24s} {'x base':>7s} {'iters':>6s} "
+        f"{'train ll':>9s} {'test ll':>9s}"
+    )
+    for name, make in makers.items():
+        model = _quiet_fit(make, train)
         print(
-            f"{name:32s} {1e3 * fit:9.1f} {fit / base_fit:7.2f} {n_iter:6d} "
-            f"{1e3 * per_iter:8.2f} {per_iter / base_iter:7.2f} "
-            f"{train_ll:9.2f} {test_ll:9.2f}"
+            f"   {name:32s} {spread(times[name]):>24s} "
+            f"{median(times[name]) / base:7.2f} {model.n_iter_:6d} "
+            f"{model.score(train):9.2f} {model.score(test):9.2f}"
         )
-    print(
-        "(fit: whole fit with k-means init, median; ms/iter: one E+M step of "
-        "the fitted model, median; ll: mean log-likelihood per sample)"
+
+
+def bench_iteration(train, repeat: int) -> None:
+    fns = {}
+    for name, make in models(max_iter=200, tol=1e-3).items():
+        model = _quiet_fit(make, train)
+        if not hasattr(model, "_em_data"):
+            continue  # scikit-learn's loop is private: compared in 1. only
+        data = model._em_data(train)
+        fns[name] = lambda m=model, z=data: m._m_step(z, m._e_step(z)[1])
+    times = interleaved(fns, repeat=repeat, number=10)
+    base = median(times[next(iter(fns))])
+    print("\n2. one EM iteration (the engine's E-step + the model's M-step)")
+    for name, values in times.items():
+        print(
+            f"   {name:32s} {spread(values):>22s}   {median(values) / base:5.2f} x base"
+        )
+
+
+def _e_step_row(rng, dim: int, repeat: int) -> str:
+    k, d, n = N_COMPONENTS, N_FACTORS, N_TRAIN
+    x = rng.normal(size=(n, dim))
+    means = rng.normal(size=(k, dim))
+    loadings = rng.normal(size=(k, dim, d))
+    noise_var = rng.uniform(0.2, 1.0, size=(k, dim))
+    cov = _lowrank.reconstruct_covariances(loadings, noise_var)
+
+    def dense():
+        return _gauss.log_pdf(x[None], means, cov).T
+
+    def low_rank():
+        return _lowrank.log_pdf(x, means, loadings, noise_var)
+
+    times = interleaved({"dense": dense, "low": low_rank}, repeat=repeat, number=3)
+    err = np.abs(low_rank() - dense()).max()
+    ratio = median(times["dense"]) / median(times["low"])
+    return (
+        f"   D={dim:3d}: dense {spread(times['dense']):>22s}, Woodbury "
+        f"{spread(times['low']):>22s}: {ratio:5.1f}x faster, max |diff| {err:.1e}"
     )
 
 
-def bench_e_step(train, repeats: int) -> None:
-    mfa = MFA(N_COMPONENTS, N_FACTORS, random_state=0).fit(train)
-    args = (train, mfa.means_, mfa.loadings_, mfa.noise_variance_)
-    cov = mfa.covariances_
-    number = 20
-    low = (
-        np.median(
-            timeit.repeat(
-                lambda: _lowrank.log_pdf(*args), number=number, repeat=repeats
-            )
-        )
-        / number
-    )
-    dense = (
-        np.median(
-            timeit.repeat(
-                lambda: _gauss.log_pdf(train[None], mfa.means_, cov),
-                number=number,
-                repeat=repeats,
-            )
-        )
-        / number
-    )
-    err = np.abs(
-        _lowrank.log_pdf(*args) - _gauss.log_pdf(train[None], mfa.means_, cov).T
-    ).max()
+def bench_e_step(repeat: int) -> None:
+    rng = np.random.default_rng(1)
     print(
-        f"\nE-step log-likelihoods (N={N_TRAIN}, K={N_COMPONENTS}, "
-        f"D={N_FEATURES}, d={N_FACTORS}):"
+        f"\n3. E-step component log-likelihoods (N={N_TRAIN}, K={N_COMPONENTS}, "
+        f"d={N_FACTORS}); dense = Cholesky on the reconstructed covariances"
     )
-    print(f"  dense Cholesky on covariances_ {1e3 * dense:7.2f} ms (baseline)")
-    print(
-        f"  Woodbury + determinant lemma   {1e3 * low:7.2f} ms  "
-        f"({dense / low:.1f}x faster; max |difference| {err:.1e})"
-    )
+    for dim in (N_FEATURES, 200, 500):
+        print(_e_step_row(rng, dim, repeat))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--repeat", type=int, default=7)
     args = parser.parse_args()
     train, test, true_score = make_data()
+    print(blas_line())
     print(
-        f"D={N_FEATURES}, N={N_TRAIN} train / {N_TEST} test, K={N_COMPONENTS}; "
-        f"median of {args.repeats} fits"
+        f"D={N_FEATURES}, N={N_TRAIN} train / {N_TEST} held out, K={N_COMPONENTS}; "
+        f"medians of {args.repeat} interleaved repeats"
     )
     print(f"held-out log-likelihood of the generating MFA: {true_score:.2f} / sample\n")
-    bench_fit(train, test, args.repeats)
-    bench_e_step(train, args.repeats)
+    bench_fit(train, test, args.repeat)
+    bench_iteration(train, args.repeat)
+    bench_e_step(args.repeat)
 
 
 if __name__ == "__main__":

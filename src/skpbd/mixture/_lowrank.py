@@ -77,14 +77,13 @@ def log_pdf(
     """
     n_features = x.shape[1]
     inv_chol, log_det_inner = _inner_factor(loadings, noise_var)
-    inv_sqrt = 1.0 / np.sqrt(noise_var)
-    # Whitened residuals Psi^{-1/2} (y - mu), shape (K, N, D).
-    white = x[None, :, :] - means[:, None, :]
-    white *= inv_sqrt[:, None, :]  # in place: a temporary here costs 4x the time
-    w = loadings * inv_sqrt[..., None]
-    # Woodbury: (y-mu)^T Sigma^{-1} (y-mu) = |r|^2 - |L^{-1} W^T r|^2, r whitened.
-    proj = (white @ w) @ np.swapaxes(inv_chol, -1, -2)
-    maha = np.einsum("knd,knd->kn", white, white) - np.einsum("knj,knj->kn", proj, proj)
+    prec = 1.0 / noise_var
+    diff = x[None, :, :] - means[:, None, :]  # (K, N, D)
+    # Woodbury: r^T Sigma^{-1} r = r^T Psi^{-1} r - |L^{-1} Lambda^T Psi^{-1} r|^2.
+    proj = (diff @ (loadings * prec[..., None])) @ np.swapaxes(inv_chol, -1, -2)
+    maha = np.einsum("knd,knd,kd->kn", diff, diff, prec) - np.einsum(
+        "knj,knj->kn", proj, proj
+    )
     # Matrix determinant lemma: log|Sigma| = log|Psi| + log|M|.
     log_det = np.log(noise_var).sum(axis=-1) + log_det_inner
     return (-0.5 * (maha + log_det[:, None] + n_features * LOG_2PI)).T
