@@ -54,7 +54,7 @@ def _n_dims_from_width(width: int) -> int:
     if d < 1 or d + d * d != width:
         raise ValueError(
             "X must have D + D**2 columns (rows [mean, vec(cov)] as produced by a "
-            f"mixture's transform: 2, 6, 12, 20, ...); got {width} columns."
+            f"mixture's transform: 2, 6, 12, 20, ...); got n_features = {width}."
         )
     return d
 
