@@ -56,6 +56,9 @@ __all__ = [
 ]
 
 _EPS_NK = 10.0 * np.finfo(float).eps
+# Largest lattice accepted: (2 n_tiles + 1) ** n_periodic grows geometrically, and
+# every E-step holds an (N, M, K) array.
+MAX_OFFSETS = 10_000
 
 
 def check_period(period, n_features: int) -> np.ndarray:
@@ -168,14 +171,12 @@ def wrap_signed(diff: np.ndarray, period: np.ndarray) -> np.ndarray:
     ndarray of shape (..., D)
         The nearest-image difference; non-periodic columns are unchanged.
     """
-    periodic = period > 0
-    if not periodic.any():
+    if not (period > 0).any():
         return diff
-    out = np.array(diff, dtype=float, copy=True)
-    r = period[periodic]
-    d = out[..., periodic]
-    out[..., periodic] = d - r * np.round(d / r)
-    return out
+    # Whole-array arithmetic (no column gather): the inverse period is 0 on
+    # non-periodic columns, which then lose exactly 0 * 0.
+    inv = np.divide(1.0, period, out=np.zeros_like(period), where=period > 0)
+    return diff - period * np.round(diff * inv)
 
 
 def circular_mean(
@@ -219,26 +220,40 @@ def circular_mean(
     return wrap(mean, period)
 
 
-def _images(
-    data: np.ndarray, ref: np.ndarray, period: np.ndarray, offsets: np.ndarray
-) -> np.ndarray:
-    """Lattice images of the data around each component, relative to ``ref``.
+def _nearest(data: np.ndarray, ref: np.ndarray, period: np.ndarray) -> np.ndarray:
+    """Nearest-image differences ``wrap(xi_n - ref_k)``, shape (K, N, D)."""
+    return wrap_signed(data[None, :, :] - ref[:, None, :], period)
 
-    ``wrap(xi_n - ref_k) - v_m`` on periodic columns, ``xi_n - ref_k`` elsewhere.
+
+def _lattice_maha(
+    diff: np.ndarray, inv_chol: np.ndarray, offsets: np.ndarray
+) -> np.ndarray:
+    """Mahalanobis distances of every lattice image, ``|L_k^{-1}(d_nk - v_m)|^2``.
+
+    Expanded as ``|a|^2 - 2 a.b + |b|^2`` with ``a = L^{-1} d`` and
+    ``b = L^{-1} v``: one ``(N, D) x (D, M)`` product per component instead of an
+    ``(N, M, D)`` array of images (faster by the ratios in
+    ``benchmarks/bench_wrapped.py``). The offset ``v = 0`` is exactly zero, so the
+    nearest image, which dominates every sum, is computed without cancellation.
 
     Parameters
     ----------
-    data : ndarray of shape (N, D)
-    ref : ndarray of shape (K, D)
-    period : ndarray of shape (D,)
+    diff : ndarray of shape (K, N, D)
+    inv_chol : ndarray of shape (K, D, D)
     offsets : ndarray of shape (M, D)
 
     Returns
     -------
-    ndarray of shape (K, N, M, D)
+    ndarray of shape (K, N, M)
     """
-    diff = wrap_signed(data[None, :, :] - ref[:, None, :], period)
-    return diff[:, :, None, :] - offsets
+    inv_t = np.swapaxes(inv_chol, -1, -2)
+    a = diff @ inv_t  # (K, N, D)
+    b = offsets @ inv_t  # (K, M, D)
+    maha = a @ np.swapaxes(b, -1, -2)  # (K, N, M)
+    maha *= -2.0
+    maha += np.einsum("knd,knd->kn", a, a)[:, :, None]
+    maha += np.einsum("kmd,kmd->km", b, b)[:, None, :]
+    return np.maximum(maha, 0.0, out=maha)
 
 
 def wrapped_log_prob(
@@ -252,9 +267,10 @@ def wrapped_log_prob(
 ) -> np.ndarray:
     """``log pi_k + log N(xi_n - v_m | mu_k, Sigma_k)`` on the whole lattice.
 
-    The summands of eq. 2.3.3-2.3.4 in the log domain; a log-sum-exp over the last
-    two axes gives ``log P(xi_n)``, and normalizing over them gives the
-    responsibilities of the E-step (eq. 2.3.5, normalized over ``m`` and ``k``).
+    The summands of eq. 2.3.3-2.3.4 in the log domain (with the lattice centred on
+    the nearest image of each mean); a log-sum-exp over the last two axes gives
+    ``log P(xi_n)``, and normalizing over them gives the responsibilities of the
+    E-step (eq. 2.3.5, normalized over ``m`` and ``k`` together).
 
     Parameters
     ----------
@@ -272,15 +288,14 @@ def wrapped_log_prob(
     -------
     ndarray of shape (N, M, K)
     """
-    k, d = means.shape
-    n, m = data.shape[0], offsets.shape[0]
-    diff = _images(data, means, period, offsets).reshape(k, n * m, d)
-    log_pdf = _gauss.log_pdf_from_inv_cholesky(
-        diff, np.zeros((k, d)), inv_chol, log_det
-    )
+    d = means.shape[1]
+    maha = _lattice_maha(_nearest(data, means, period), inv_chol, offsets)
     with np.errstate(divide="ignore"):
         log_w = np.log(weights)
-    return np.moveaxis(log_pdf.reshape(k, n, m), 0, -1) + log_w
+    const = log_w - 0.5 * (log_det + d * _gauss.LOG_2PI)  # eq. 2.0.3
+    maha *= -0.5
+    maha += const[:, None, None]
+    return np.transpose(maha, (1, 2, 0))
 
 
 def m_step(
@@ -294,9 +309,14 @@ def m_step(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """M-step of the wrapped GMM, eq. 2.3.6-2.3.8.
 
-    The images ``ref_k + wrap(xi_n - ref_k) - v_m`` are the points the E-step
-    weighted (``ref`` = the means of that E-step); eq. 2.3.7-2.3.8 are then the
-    weighted mean and scatter of the images of each component.
+    The images ``x_nmk = ref_k + d_nk - v_m``, ``d_nk = wrap(xi_n - ref_k)``, are
+    the points the E-step weighted (``ref`` = the means of that E-step). With
+    ``rho_nk = sum_m h_nmk`` and ``c_mk = sum_n h_nmk``, eq. 2.3.7 is
+    ``mu_k = ref_k + (sum_n rho_nk d_nk - sum_m c_mk v_m) / N_k`` and, with
+    ``e_nk = d_nk - (mu_k - ref_k)``, eq. 2.3.8 is
+    ``(sum_n rho e e^T - C - C^T + sum_m c v v^T) / N_k`` where
+    ``C = sum_nm h e v^T``: matrix products of the responsibilities, no array of
+    images.
 
     Parameters
     ----------
@@ -320,21 +340,24 @@ def m_step(
     covariances : ndarray of shape (K, D, D)
         Full matrices whatever ``covariance_type``.
     """
-    n, d = data.shape
-    k, m = ref.shape[0], offsets.shape[0]
-    # Non-periodic columns are taken around 0 so that they are the raw data.
+    # Non-periodic columns are taken around 0, so that d is the raw data there.
     centre = np.where(period > 0, ref, 0.0)
-    points = _images(data, centre, period, offsets) + centre[:, None, None, :]
-    points = points.reshape(k, n * m, d)
-    r = np.moveaxis(resp, -1, 0).reshape(k, 1, n * m)
-    nk = r.sum(axis=(1, 2)) + _EPS_NK
-    means = (r @ points)[:, 0, :] / nk[:, None]  # eq. 2.3.7
-    diff = points - means[:, None, :]
-    scatter = (np.swapaxes(diff * r[:, 0, :, None], 1, 2) @ diff) / nk[:, None, None]
-    # eq. 2.3.8, then the Tikhonov term on what was just computed (eq. 2.1.2).
+    diff = _nearest(data, centre, period)  # (K, N, D)
+    r = np.moveaxis(resp, -1, 0)  # (K, N, M)
+    rho = r.sum(axis=2)  # (K, N)
+    c = r.sum(axis=1)  # (K, M)
+    nk = rho.sum(axis=1) + _EPS_NK
+    shift = (np.einsum("kn,knd->kd", rho, diff) - c @ offsets) / nk[:, None]
+    e = diff - shift[:, None, :]  # eq. 2.3.7: mu_k = centre_k + shift_k
+    et = np.swapaxes(e, 1, 2)
+    cross = (et @ r) @ offsets  # (K, D, D)
+    scatter = (et * rho[:, None, :]) @ e - cross - np.swapaxes(cross, 1, 2)
+    scatter += np.einsum("km,md,me->kde", c, offsets, offsets)
+    scatter /= nk[:, None, None]  # eq. 2.3.8
+    # Then the Tikhonov term, on what was just computed (eq. 2.1.2).
     covariances = _constrain(_gauss.symmetrize(scatter), nk, covariance_type)
     covariances = _gauss.tikhonov(covariances, reg_covar)
-    return nk / nk.sum(), wrap(means, period), covariances  # eq. 2.3.6
+    return nk / nk.sum(), wrap(centre + shift, period), covariances  # eq. 2.3.6
 
 
 def _constrain(scatter: np.ndarray, nk: np.ndarray, covariance_type: str) -> np.ndarray:
@@ -434,21 +457,20 @@ def gmr_conditional(
         reduced to one period.
     """
     g = terms.gmr
-    k, d_in = g.mean_in.shape
+    k = g.mean_in.shape[0]
     n, m = x_in.shape[0], terms.offsets_in.shape[0]
-    x_in = wrap(x_in, terms.period_in)
-    diff = _images(x_in, g.mean_in, terms.period_in, terms.offsets_in)  # (K,N,M,Din)
-    log_p = _gauss.log_pdf_from_inv_cholesky(
-        diff.reshape(k, n * m, d_in), np.zeros((k, d_in)), g.inv_chol_in, g.log_det_in
-    )
-    log_p = (log_p + g.log_weights[:, None]).reshape(k, n, m)
+    diff = _nearest(wrap(x_in, terms.period_in), g.mean_in, terms.period_in)
+    maha = _lattice_maha(diff, g.inv_chol_in, terms.offsets_in)  # (K, N, M)
+    const = g.log_weights - 0.5 * (g.log_det_in + diff.shape[2] * _gauss.LOG_2PI)
+    log_p = const[:, None, None] - 0.5 * maha
     log_p = np.moveaxis(log_p, 1, 0).reshape(n, k * m)
-    peak = log_p.max(axis=1, keepdims=True)
-    h = np.exp(log_p - peak)
+    log_p -= log_p.max(axis=1, keepdims=True)
+    h = np.exp(log_p)
     h /= h.sum(axis=1, keepdims=True)
-    means = terms.mean_out[:, None, None, :] + np.einsum(
-        "koi,knmi->knmo", g.slope, diff
-    )
+    # eq. 3.2.1: mu_i^O + A_i (d_ni - v_m), d the nearest-image input deviation.
+    slope_t = np.swapaxes(g.slope, -1, -2)
+    means = (diff @ slope_t)[:, :, None, :] - (terms.offsets_in @ slope_t)[:, None]
+    means += terms.mean_out[:, None, None, :]
     return h, np.moveaxis(means, 1, 0).reshape(n, k * m, -1)
 
 
@@ -631,6 +653,15 @@ n_outputs_
         super()._check_model_params(Z)
         self.period_ = check_period(self.period, Z.shape[1])
         self._n_tiles = check_int(self.n_tiles, "n_tiles", low=0)
+        n_periodic = int((self.period_ > 0).sum())
+        n_offsets = (2 * self._n_tiles + 1) ** n_periodic
+        if n_offsets > MAX_OFFSETS:
+            raise ValueError(
+                f"n_tiles={self._n_tiles} with {n_periodic} periodic columns makes a "
+                f"lattice of (2 * n_tiles + 1) ** {n_periodic} = {n_offsets} offsets; "
+                f"at most {MAX_OFFSETS} are supported. Lower n_tiles or mark fewer "
+                "columns as periodic in period."
+            )
         self.lattice_ = lattice(self.period_, self._n_tiles)
 
     def _em_data(self, Z):
