@@ -72,7 +72,7 @@ class AttractorTransformer(TransformerMixin, BaseEstimator):
         if X.shape[1] % 3:
             raise ValueError(
                 "X must have 3 D columns (rows [x, x', x'']); got "
-                f"{X.shape[1]} columns."
+                f"n_features = {X.shape[1]}."
             )
         d = X.shape[1] // 3
         kp = cost_matrix(
