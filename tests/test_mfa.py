@@ -16,8 +16,10 @@ from scipy.stats import multivariate_normal
 from sklearn.decomposition import PCA, FactorAnalysis
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
+from sklearn.pipeline import make_pipeline
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
+from skpbd.control import LQRImpedance
 from skpbd.mixture import _lowrank
 from skpbd.mixture._mfa import MFA
 
@@ -449,3 +451,34 @@ def test_nan_input_is_refused():
     x[3, 1] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         MFA(1, 2).fit(x)
+
+
+def test_pipeline_into_lqr_impedance():
+    # covariances_ are full matrices, so the GMR rows feed LQRImpedance unchanged.
+    rng = np.random.default_rng(10)
+    t = np.linspace(0, 1, 300)
+    y = np.column_stack([np.sin(np.pi * t), np.cos(np.pi * t), t**2])
+    y += 0.03 * rng.normal(size=y.shape)
+    pipe = make_pipeline(MFA(3, 2, init_params="time"), LQRImpedance())
+    out = pipe.fit(t[:, None], y).transform(t[:20, None])
+    mfa = pipe[0]
+    expected = LQRImpedance().fit_transform(mfa.transform(t[:20, None]))
+    np.testing.assert_allclose(out, expected, rtol=1e-12)
+    assert np.isfinite(out).all()
+
+
+@pytest.mark.parametrize("noise", ["diagonal", "isotropic"])
+def test_translation_far_from_the_origin_changes_nothing(noise):
+    # Shifting the data by 1e6 shifts the means and leaves the fit and the
+    # log-likelihood unchanged: residuals are formed per component before squaring.
+    rng = np.random.default_rng(11)
+    x = rng.normal(size=(300, 6)) @ rng.normal(size=(6, 6))
+    x[:150] += 4.0
+    near = MFA(2, 2, noise=noise, random_state=0).fit(x)
+    far = MFA(2, 2, noise=noise, random_state=0).fit(x + 1e6)
+    assert near.n_iter_ == far.n_iter_
+    assert abs(near.score(x) - far.score(x + 1e6)) < 1e-9
+    np.testing.assert_allclose(far.means_ - 1e6, near.means_, atol=1e-8)
+    np.testing.assert_allclose(
+        far.covariances_, near.covariances_, rtol=1e-8, atol=1e-10
+    )

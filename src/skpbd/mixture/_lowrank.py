@@ -123,8 +123,9 @@ def _finish_noise(
     The regularization is added to the noise the M-step just computed from the
     data, never to the noise carried over from the previous iteration, so it does
     not compound over iterations. A noise variance at the round-off level of the
-    data (``eps * max_j mean(x_j^2)``, what a constant feature leaves) means a
-    singular component; without regularization it is refused.
+    centred data, ``(10 eps)^2 max_j mean(x_j^2)`` (a constant feature ``c``
+    leaves residuals ``~ eps c``, so variances ``~ (eps c)^2``), means a singular
+    component; without regularization it is refused.
     """
     if isotropic:
         noise_var = np.repeat(
@@ -132,7 +133,8 @@ def _finish_noise(
         )
     # diag(S - Lambda beta S) is >= 0 in exact arithmetic; clip round-off.
     noise_var = np.maximum(noise_var, 0.0) + reg_covar
-    round_off = np.finfo(float).eps * np.einsum("nd,nd->d", x, x).max() / len(x)
+    round_off = (10.0 * np.finfo(float).eps) ** 2 * np.einsum("nd,nd->d", x, x).max()
+    round_off /= len(x)
     if not (noise_var > round_off).all():
         raise ValueError(
             "The noise variance of a component collapsed to zero (a feature is "
