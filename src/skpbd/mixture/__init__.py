@@ -2,6 +2,7 @@
 
 from ._em import BaseMixture, ConditionalMixture
 from ._gmm import GMM
+from ._mfa import MFA
 from ._tpgmm import TPGMM
 
-__all__ = ["GMM", "BaseMixture", "ConditionalMixture", "TPGMM"]
+__all__ = ["GMM", "BaseMixture", "ConditionalMixture", "TPGMM", "MFA"]
