@@ -30,8 +30,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
 from skpbd import _gauss
-from skpbd.mixture import GMM, _lowrank
-from skpbd.mixture._mfa import MFA
+from skpbd.mixture import GMM, MFA, _lowrank
 
 N_FEATURES, N_TRAIN, N_TEST, N_COMPONENTS, N_FACTORS = 50, 1000, 5000, 5, 4
 SPREAD = 1.0  # std of the true means: overlapping enough that EM iterates

@@ -27,8 +27,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 
-from skpbd.mixture import GMM
-from skpbd.mixture._mfa import MFA
+from skpbd.mixture import GMM, MFA
 from skpbd.plotting import plot_flow_tube
 
 N_JOINTS, N_SYNERGIES, N_DEMOS, N_STEPS = 40, 3, 5, 30

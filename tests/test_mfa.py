@@ -20,8 +20,7 @@ from sklearn.pipeline import make_pipeline
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from skpbd.control import LQRImpedance
-from skpbd.mixture import _lowrank
-from skpbd.mixture._mfa import MFA
+from skpbd.mixture import MFA, _lowrank
 
 
 def _random_factor_model(rng, n_components, n_features, n_factors):
