@@ -591,3 +591,35 @@ def test_values_outside_one_period_are_taken_modulo_the_period():
     b = WrappedGMM(2, period=[TWO_PI, None], random_state=0).fit(unwrapped)
     assert_allclose(b.means_, a.means_, atol=1e-9)
     assert_allclose(b.covariances_, a.covariances_, atol=1e-9)
+
+
+def test_score_without_y_is_the_wrapped_input_marginal():
+    rng = np.random.default_rng(22)
+    X, _, y = _gait(300, rng)
+    model = WrappedGMM(4, period=[TWO_PI, None, None], n_tiles=2, random_state=0)
+    model.fit(X, y)
+    q = np.linspace(-1, 7, 25)[:, None]
+    expected = brute_log_density(
+        q,
+        model.weights_,
+        model.means_[:, :1],
+        model.covariances_[:, :1, :1],
+        np.array([TWO_PI]),
+    )
+    assert_allclose(model.score_samples(q), expected, atol=1e-10)
+    # The marginal of a density on the circle integrates to one over a period.
+    grid = np.linspace(0, TWO_PI, 500, endpoint=False)[:, None]
+    assert abs(np.exp(model.score_samples(grid)).mean() * TWO_PI - 1) < 1e-10
+
+
+@pytest.mark.parametrize("period", [[TWO_PI, None, None], TWO_PI])
+def test_one_row_lane_matches_the_batch(period):
+    rng = np.random.default_rng(23)
+    X, _, y = _gait(300, rng)
+    model = WrappedGMM(5, period=period, random_state=0).fit(X, np.mod(y, TWO_PI))
+    q = np.array([[-0.2], [0.0], [3.0], [TWO_PI - 1e-9], [9.0]])
+    mean, cov = model.predict(q, return_cov=True)
+    for i in range(len(q)):
+        m1, c1 = model.predict(q[i : i + 1], return_cov=True)
+        assert_allclose(m1[0], mean[i], rtol=1e-12, atol=1e-14)
+        assert_allclose(c1[0], cov[i], rtol=1e-12, atol=1e-14)

@@ -33,7 +33,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from sklearn.utils.validation import check_is_fitted
+from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr
 from .._validation import check_array_finite, check_int, fast_rows
@@ -46,7 +46,9 @@ __all__ = [
     "check_period",
     "circular_mean",
     "gmr_conditional",
+    "gmr_log_marginal",
     "gmr_moments",
+    "gmr_moments_row",
     "gmr_terms",
     "lattice",
     "m_step",
@@ -225,30 +227,25 @@ def _nearest(data: np.ndarray, ref: np.ndarray, period: np.ndarray) -> np.ndarra
     return wrap_signed(data[None, :, :] - ref[:, None, :], period)
 
 
-def _lattice_maha(
-    diff: np.ndarray, inv_chol: np.ndarray, offsets: np.ndarray
-) -> np.ndarray:
+def _lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Mahalanobis distances of every lattice image, ``|L_k^{-1}(d_nk - v_m)|^2``.
 
-    Expanded as ``|a|^2 - 2 a.b + |b|^2`` with ``a = L^{-1} d`` and
-    ``b = L^{-1} v``: one ``(N, D) x (D, M)`` product per component instead of an
-    ``(N, M, D)`` array of images (faster by the ratios in
-    ``benchmarks/bench_wrapped.py``). The offset ``v = 0`` is exactly zero, so the
-    nearest image, which dominates every sum, is computed without cancellation.
+    Expanded as ``|a|^2 - 2 a.b + |b|^2`` with the whitened deviations
+    ``a = L^{-1} d`` and offsets ``b = L^{-1} v``: one ``(N, D) x (D, M)`` product
+    per component instead of an ``(N, M, D)`` array of images (faster by the
+    ratios in ``benchmarks/bench_wrapped.py``). The offset ``v = 0`` is exactly
+    zero, so the nearest image, which dominates every sum, is computed without
+    cancellation.
 
     Parameters
     ----------
-    diff : ndarray of shape (K, N, D)
-    inv_chol : ndarray of shape (K, D, D)
-    offsets : ndarray of shape (M, D)
+    a : ndarray of shape (K, N, D)
+    b : ndarray of shape (K, M, D)
 
     Returns
     -------
     ndarray of shape (K, N, M)
     """
-    inv_t = np.swapaxes(inv_chol, -1, -2)
-    a = diff @ inv_t  # (K, N, D)
-    b = offsets @ inv_t  # (K, M, D)
     maha = a @ np.swapaxes(b, -1, -2)  # (K, N, M)
     maha *= -2.0
     maha += np.einsum("knd,knd->kn", a, a)[:, :, None]
@@ -289,7 +286,8 @@ def wrapped_log_prob(
     ndarray of shape (N, M, K)
     """
     d = means.shape[1]
-    maha = _lattice_maha(_nearest(data, means, period), inv_chol, offsets)
+    inv_t = np.swapaxes(inv_chol, -1, -2)
+    maha = _lattice_maha(_nearest(data, means, period) @ inv_t, offsets @ inv_t)
     with np.errstate(divide="ignore"):
         log_w = np.log(weights)
     const = log_w - 0.5 * (log_det + d * _gauss.LOG_2PI)  # eq. 2.0.3
@@ -388,6 +386,12 @@ class WrappedGMRTerms(NamedTuple):
     period_out : ndarray of shape (D_out,)
     offsets_in : ndarray of shape (M_in, D_in)
         The lattice restricted to the input columns.
+    log_const : ndarray of shape (K,)
+        ``log pi_i - log|Sigma_i^I| / 2 - D_in log(2 pi) / 2``.
+    whitened_offsets : ndarray of shape (K, M_in, D_in)
+        ``(L_i^I)^{-1} v_m``.
+    slope_offsets : ndarray of shape (K, M_in, D_out)
+        ``A_i v_m``.
     """
 
     gmr: _gmr.GMRTerms
@@ -395,6 +399,9 @@ class WrappedGMRTerms(NamedTuple):
     period_in: np.ndarray
     period_out: np.ndarray
     offsets_in: np.ndarray
+    log_const: np.ndarray
+    whitened_offsets: np.ndarray
+    slope_offsets: np.ndarray
 
 
 def gmr_terms(
@@ -423,13 +430,51 @@ def gmr_terms(
     """
     in_idx = np.asarray(in_idx, dtype=np.intp)
     out_idx = np.asarray(out_idx, dtype=np.intp)
+    g = _gmr.precompute(weights, means, covariances, in_idx, out_idx)
+    offsets = lattice(period[in_idx], n_tiles)
+    d_in = len(in_idx)
     return WrappedGMRTerms(
-        gmr=_gmr.precompute(weights, means, covariances, in_idx, out_idx),
+        gmr=g,
         mean_out=np.ascontiguousarray(means[:, out_idx]),
         period_in=period[in_idx],
         period_out=period[out_idx],
-        offsets_in=lattice(period[in_idx], n_tiles),
+        offsets_in=offsets,
+        log_const=g.log_weights - 0.5 * (g.log_det_in + d_in * _gauss.LOG_2PI),
+        whitened_offsets=offsets @ np.swapaxes(g.inv_chol_in, -1, -2),
+        slope_offsets=offsets @ np.swapaxes(g.slope, -1, -2),
     )
+
+
+def _input_log_weights(
+    terms: WrappedGMRTerms, x_in: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Log weights of eq. 3.2.1, the input log-marginal and the input deviations.
+
+    Returns
+    -------
+    log_h : ndarray of shape (N, K * M_in)
+        Normalized over components and offsets together, component-major.
+    log_marginal : ndarray of shape (N,)
+        ``log P(xi^I)`` under the wrapped input marginal.
+    diff : ndarray of shape (K, N, D_in)
+        Nearest-image deviations ``wrap(xi^I - mu_i^I)``.
+    """
+    g = terms.gmr
+    k = g.mean_in.shape[0]
+    n, m = x_in.shape[0], terms.offsets_in.shape[0]
+    diff = _nearest(x_in, g.mean_in, terms.period_in)
+    a = diff @ np.swapaxes(g.inv_chol_in, -1, -2)
+    maha = _lattice_maha(a, terms.whitened_offsets)  # (K, N, M)
+    log_p = terms.log_const[:, None, None] - 0.5 * maha
+    log_p = np.moveaxis(log_p, 1, 0).reshape(n, k * m)
+    peak = log_p.max(axis=1, keepdims=True)
+    log_marginal = np.log(np.exp(log_p - peak).sum(axis=1, keepdims=True)) + peak
+    return log_p - log_marginal, log_marginal[:, 0], diff
+
+
+def gmr_log_marginal(terms: WrappedGMRTerms, x_in: np.ndarray) -> np.ndarray:
+    """``log P(xi^I)`` under the wrapped input marginal, shape (N,)."""
+    return _input_log_weights(terms, x_in)[1]
 
 
 def gmr_conditional(
@@ -456,22 +501,13 @@ def gmr_conditional(
         In the unwrapped chart of each component: periodic outputs are not
         reduced to one period.
     """
-    g = terms.gmr
-    k = g.mean_in.shape[0]
-    n, m = x_in.shape[0], terms.offsets_in.shape[0]
-    diff = _nearest(wrap(x_in, terms.period_in), g.mean_in, terms.period_in)
-    maha = _lattice_maha(diff, g.inv_chol_in, terms.offsets_in)  # (K, N, M)
-    const = g.log_weights - 0.5 * (g.log_det_in + diff.shape[2] * _gauss.LOG_2PI)
-    log_p = const[:, None, None] - 0.5 * maha
-    log_p = np.moveaxis(log_p, 1, 0).reshape(n, k * m)
-    log_p -= log_p.max(axis=1, keepdims=True)
-    h = np.exp(log_p)
-    h /= h.sum(axis=1, keepdims=True)
+    log_h, _, diff = _input_log_weights(terms, x_in)
+    n = x_in.shape[0]
     # eq. 3.2.1: mu_i^O + A_i (d_ni - v_m), d the nearest-image input deviation.
-    slope_t = np.swapaxes(g.slope, -1, -2)
-    means = (diff @ slope_t)[:, :, None, :] - (terms.offsets_in @ slope_t)[:, None]
+    slope_t = np.swapaxes(terms.gmr.slope, -1, -2)
+    means = (diff @ slope_t)[:, :, None, :] - terms.slope_offsets[:, None]
     means += terms.mean_out[:, None, None, :]
-    return h, np.moveaxis(means, 1, 0).reshape(n, k * m, -1)
+    return np.exp(log_h), np.moveaxis(means, 1, 0).reshape(n, log_h.shape[1], -1)
 
 
 def gmr_moments(
@@ -516,6 +552,42 @@ def gmr_moments(
     dev = wrap_signed(mu - mean[:, None, :], terms.period_out)
     between = np.einsum("nko,nkp->nop", dev * h[:, :, None], dev)
     return mean, _gauss.symmetrize(within + between)
+
+
+def gmr_moments_row(
+    terms: WrappedGMRTerms, x: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`gmr_moments` for one query, with the fewest numpy calls.
+
+    Parameters
+    ----------
+    terms : WrappedGMRTerms
+    x : ndarray of shape (D_in,)
+
+    Returns
+    -------
+    mean : ndarray of shape (D_out,)
+    cov : ndarray of shape (D_out, D_out)
+    """
+    g = terms.gmr
+    k, d_out = terms.mean_out.shape
+    diff = wrap_signed(x - g.mean_in, terms.period_in)  # (K, D_in)
+    a = (g.inv_chol_in @ diff[:, :, None])[:, None, :, 0] - terms.whitened_offsets
+    log_p = terms.log_const[:, None] - 0.5 * (a * a).sum(axis=2)  # (K, M)
+    h = np.exp(log_p - log_p.max())
+    h /= h.sum()
+    mu = (g.slope @ diff[:, :, None])[:, :, 0] + terms.mean_out
+    mu = (mu[:, None, :] - terms.slope_offsets).reshape(-1, d_out)  # eq. 3.2.1
+    h_k = h.sum(axis=1)
+    h = h.ravel()
+    if (terms.period_out > 0).any():
+        mean = circular_mean(mu, h, terms.period_out, axis=0)
+        dev = wrap_signed(mu - mean, terms.period_out)
+    else:
+        mean = h @ mu
+        dev = mu - mean
+    cov = (h_k @ g.cond_cov.reshape(k, -1)).reshape(d_out, d_out) + (dev.T * h) @ dev
+    return mean, _gauss.symmetrize(cov)
 
 
 # ------------------------------------------------------------------- estimator
@@ -729,6 +801,25 @@ n_outputs_
             self.lattice_,
         )
 
+    def score_samples(self, X, y=None) -> np.ndarray:
+        """Log-likelihood of each sample under the wrapped mixture (eq. 2.3.3).
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+        y : array-like of shape (N,) or (N, n_outputs), default=None
+            For a model fitted with outputs: with ``y``, the joint
+            ``log P([x, y])``; without it, the wrapped marginal ``log P(x)``.
+
+        Returns
+        -------
+        ndarray of shape (N,)
+        """
+        if y is not None or getattr(self, "_wrapped_terms_", None) is None:
+            return super().score_samples(X, y)
+        X = validate_data(self, X, reset=False, dtype=np.float64)
+        return gmr_log_marginal(self._wrapped_terms_, X)
+
     # ------------------------------------------------------------ generating
     def sample(self, n_samples: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Draw samples of ``[X, y]``, periodic columns wrapped into one period.
@@ -787,7 +878,11 @@ n_outputs_
         if getattr(self, "_wrapped_terms_", None) is None:
             return super().predict(X, return_cov)
         X = fast_rows(self, X, self.n_features_in_)
-        mean, cov = gmr_moments(self._wrapped_terms_, X, return_cov)
+        if X.shape[0] == 1:
+            mean, cov = gmr_moments_row(self._wrapped_terms_, X[0])
+            mean, cov = mean[None], cov[None]
+        else:
+            mean, cov = gmr_moments(self._wrapped_terms_, X, return_cov)
         if self._y_ndim == 1:
             mean = mean[:, 0]
         return (mean, cov) if return_cov else mean
