@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    python benchmarks/bench_gmm.py [--repeat R]
+    python benchmarks/bench_gmm.py [--repeat R] [--blas-threads T]
 
 Every comparison runs both sides in this one process on the same data and the
 same model, interleaved repeat by repeat, and prints medians, the min-max spread
@@ -32,6 +32,7 @@ from _timing import blas_line, interleaved, median, spread
 from gmr import GMM as GmrGMM
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
+from threadpoolctl import threadpool_limits
 
 from skpbd.mixture import GMM
 
@@ -199,8 +200,16 @@ def bench_online(ours, theirs, repeat):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7, help="repeats per timing")
+    parser.add_argument(
+        "--blas-threads",
+        type=int,
+        default=None,
+        help="cap the BLAS threads of both sides (threadpoolctl); default: as is",
+    )
     args = parser.parse_args()
     warnings.simplefilter("ignore", ConvergenceWarning)  # tol=0 runs never converge
+    if args.blas_threads is not None:
+        threadpool_limits(args.blas_threads, user_api="blas")
     print(blas_line())
     rng = np.random.default_rng(0)
     X = mixture_data(20_000, 4, rng)
