@@ -177,8 +177,12 @@ def wrap_signed(diff: np.ndarray, period: np.ndarray) -> np.ndarray:
         return diff
     # Whole-array arithmetic (no column gather): the inverse period is 0 on
     # non-periodic columns, which then lose exactly 0 * 0.
-    inv = np.divide(1.0, period, out=np.zeros_like(period), where=period > 0)
-    return diff - period * np.round(diff * inv)
+    return diff - period * np.rint(diff * _inverse(period))
+
+
+def _inverse(period: np.ndarray) -> np.ndarray:
+    """``1 / r`` on periodic columns, 0 elsewhere."""
+    return np.divide(1.0, period, out=np.zeros_like(period), where=period > 0)
 
 
 def circular_mean(
@@ -392,6 +396,8 @@ class WrappedGMRTerms(NamedTuple):
         ``(L_i^I)^{-1} v_m``.
     slope_offsets : ndarray of shape (K, M_in, D_out)
         ``A_i v_m``.
+    inv_period_in, inv_period_out : ndarray of shape (D_in,), (D_out,)
+        ``1 / r``, 0 on non-periodic columns (for the one-row lane).
     """
 
     gmr: _gmr.GMRTerms
@@ -402,6 +408,8 @@ class WrappedGMRTerms(NamedTuple):
     log_const: np.ndarray
     whitened_offsets: np.ndarray
     slope_offsets: np.ndarray
+    inv_period_in: np.ndarray
+    inv_period_out: np.ndarray
 
 
 def gmr_terms(
@@ -442,6 +450,8 @@ def gmr_terms(
         log_const=g.log_weights - 0.5 * (g.log_det_in + d_in * _gauss.LOG_2PI),
         whitened_offsets=offsets @ np.swapaxes(g.inv_chol_in, -1, -2),
         slope_offsets=offsets @ np.swapaxes(g.slope, -1, -2),
+        inv_period_in=_inverse(period[in_idx]),
+        inv_period_out=_inverse(period[out_idx]),
     )
 
 
@@ -559,6 +569,10 @@ def gmr_moments_row(
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`gmr_moments` for one query, with the fewest numpy calls.
 
+    The same formulas, written without column masks: with ``1 / r = 0`` on
+    non-periodic columns, the wrap of a deviation subtracts exactly 0 there and
+    the circular mean reduces to the arithmetic mean (its reference angle is 0).
+
     Parameters
     ----------
     terms : WrappedGMRTerms
@@ -571,7 +585,9 @@ def gmr_moments_row(
     """
     g = terms.gmr
     k, d_out = terms.mean_out.shape
-    diff = wrap_signed(x - g.mean_in, terms.period_in)  # (K, D_in)
+    r_in, r_out, inv_out = terms.period_in, terms.period_out, terms.inv_period_out
+    diff = x - g.mean_in
+    diff -= r_in * np.rint(diff * terms.inv_period_in)  # (K, D_in), nearest image
     a = (g.inv_chol_in @ diff[:, :, None])[:, None, :, 0] - terms.whitened_offsets
     log_p = terms.log_const[:, None] - 0.5 * (a * a).sum(axis=2)  # (K, M)
     h = np.exp(log_p - log_p.max())
@@ -580,12 +596,16 @@ def gmr_moments_row(
     mu = (mu[:, None, :] - terms.slope_offsets).reshape(-1, d_out)  # eq. 3.2.1
     h_k = h.sum(axis=1)
     h = h.ravel()
-    if (terms.period_out > 0).any():
-        mean = circular_mean(mu, h, terms.period_out, axis=0)
-        dev = wrap_signed(mu - mean, terms.period_out)
-    else:
-        mean = h @ mu
-        dev = mu - mean
+    # Circular mean (see circular_mean): resultant direction, then one step.
+    theta = mu * (2.0 * np.pi * inv_out)
+    ref = np.arctan2(h @ np.sin(theta), h @ np.cos(theta)) * (r_out / (2.0 * np.pi))
+    dev = mu - ref
+    dev -= r_out * np.rint(dev * inv_out)
+    mean = ref + h @ dev
+    mean -= r_out * np.floor(mean * inv_out)
+    mean = np.where(mean >= r_out, mean - r_out, mean)  # r_out = 0: no change
+    dev = mu - mean
+    dev -= r_out * np.rint(dev * inv_out)
     cov = (h_k @ g.cond_cov.reshape(k, -1)).reshape(d_out, d_out) + (dev.T * h) @ dev
     return mean, _gauss.symmetrize(cov)
 
