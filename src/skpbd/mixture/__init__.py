@@ -4,5 +4,6 @@ from ._em import BaseMixture, ConditionalMixture
 from ._gmm import GMM
 from ._mfa import MFA
 from ._tpgmm import TPGMM
+from ._wrapped import WrappedGMM
 
-__all__ = ["GMM", "BaseMixture", "ConditionalMixture", "TPGMM", "MFA"]
+__all__ = ["GMM", "BaseMixture", "ConditionalMixture", "TPGMM", "MFA", "WrappedGMM"]
