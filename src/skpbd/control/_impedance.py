@@ -182,6 +182,7 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
         self._r_chol = None if r.ndim == 0 else np.linalg.cholesky(self._r_matrix)
         self._similarity = None if r.ndim == 0 else cost_similarity(self._r_chol)
         self._qv_scaled = float(qv) / self._r_scalar if qv.ndim == 0 else None
+        self._gain_ratio = self._state_cost / self._r_scalar  # kp^2 = ratio / eig
 
     # ---------------------------------------------------------------- transform
 
@@ -215,7 +216,7 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
             if self._r_chol is not None:
                 cov = self._r_chol.T @ cov @ self._r_chol
             eigval, eigvec = self._eigh_spd(cov)
-            kp_eig = np.sqrt(self._state_cost / (self._r_scalar * eigval))
+            kp_eig = np.sqrt(self._gain_ratio / eigval)
             kp, kv = _gains_from_eig(eigvec, kp_eig, self._qv_scaled, self._similarity)
         else:
             kp, kv = self._per_row_are(cov)
@@ -323,8 +324,13 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
             raise ValueError(
                 "X row 0: the covariance block is not symmetric positive definite."
             )
-        kp_eig = np.sqrt(self._state_cost / (self._r_scalar * eigval))
-        return _gains_from_eig(eigvec, kp_eig, self._qv_scaled, self._similarity)
+        kp_eig = np.sqrt(self._gain_ratio / eigval)
+        if self._similarity is not None:
+            return _gains_from_eig(eigvec, kp_eig, self._qv_scaled, self._similarity)
+        # _gains_from_eig written out for 2-D arrays, about half the calls.
+        half_p = eigvec * np.sqrt(kp_eig)
+        half_v = eigvec * np.sqrt(np.sqrt(2.0 * kp_eig + self._qv_scaled))
+        return half_p @ half_p.T, half_v @ half_v.T
 
     def _precisions(self, cov: np.ndarray) -> np.ndarray:
         """``Q_t = state_cost * Sigma_t^{-1}`` from the eigenpairs (no inverse)."""

@@ -626,45 +626,52 @@ def solve_finite_horizon_lqr(
 def _backward_pass(ad, bd, q, r, ref, p_final) -> FiniteHorizonSolution:
     """Dynamic-programming recursion of ``solve_finite_horizon_lqr``.
 
-    A loop over time is intrinsic here: ``S_t`` depends on ``S_{t+1}``. The step
-    is written with as few small-matrix calls as possible (their overhead, not
-    their flops, dominates): ``G = Bd^T S Ad``, ``M [K, k] = [G, Bd^T s]`` by one
-    Cholesky solve, ``S_t = Q_t dt + Ad^T S Ad - G^T K`` (the standard form of
-    the update above, symmetrized) and ``s_t = Q_t dt xi_hat_t + Ad^T s - K^T
-    Bd^T s``.
+    The affine tracking problem is a regulator of the augmented state
+    ``[xi; 1]``: ``[[Ad, 0], [0, 1]]``, ``[Bd; 0]`` and the stage cost
+    ``[[Q, -Q xi_hat], [-xi_hat^T Q, xi_hat^T Q xi_hat]] dt``, whose value matrix
+    is ``[[S_t, -s_t], [-s_t^T, c_t]]`` and whose gain is ``[K_t, -k_t]``. The
+    zero blocks are exact, so ``S_t`` and ``K_t`` are untouched by the constant.
+    This halves the number of small-matrix calls per step (their overhead, not
+    their flops, dominates); a loop over time is intrinsic, ``S_t`` needs
+    ``S_{t+1}``. Per step: ``G = B^T S A``, ``M K = G`` by one Cholesky solve,
+    ``S_t = Q_t dt + A^T S A - G^T K`` (symmetrized).
     """
     n_t, n = ref.shape
     m = bd.shape[1]
-    gains = np.empty((n_t, m, n))
-    k_ff = np.empty((n_t, m))
-    s_mat = np.empty((n_t + 1, n, n))
-    s_vec = np.empty((n_t + 1, n))
-    s_mat[n_t] = p_final
-    s_vec[n_t] = p_final @ ref[-1]
+    a_aug = np.eye(n + 1)
+    a_aug[:n, :n] = ad
+    b_aug = np.zeros((n + 1, m))
+    b_aug[:n] = bd
     q_ref = np.einsum("tij,tj->ti", q, ref)
-    s, v = s_mat[n_t], s_vec[n_t]
-    ad_t = ad.T
-    rhs = np.empty((m, n + 1))
+    q_aug = np.empty((n_t, n + 1, n + 1))
+    q_aug[:, :n, :n] = q
+    q_aug[:, :n, n] = -q_ref
+    q_aug[:, n, :n] = -q_ref
+    q_aug[:, n, n] = np.einsum("ti,ti->t", ref, q_ref)
+    p_ref = p_final @ ref[-1]
+    s_aug = np.empty((n_t + 1, n + 1, n + 1))
+    s_aug[n_t] = np.block([[p_final, -p_ref[:, None]], [-p_ref, ref[-1] @ p_ref]])
+    gains = np.empty((n_t, m, n + 1))
+    s = s_aug[n_t]
+    a_t, b_t = a_aug.T, b_aug.T
     for t in range(n_t - 1, -1, -1):
-        sb = s @ bd
-        rhs[:, :n] = sb.T @ ad
-        g_vec = v @ bd
-        rhs[:, n] = g_vec
-        _, sol, info = lapack.dposv(r[t] + bd.T @ sb, rhs)
+        sb = s @ b_aug
+        g = sb.T @ a_aug
+        _, k_aug, info = lapack.dposv(r[t] + b_t @ sb, g)
         if info != 0:
             raise ValueError(
                 f"R_t dt + Bd^T P_{{t+1}} Bd is not positive definite at step {t}; "
                 "the costs are too ill-conditioned."
             )
-        k_fb = sol[:, :n]
-        s = q[t] + ad_t @ s @ ad - rhs[:, :n].T @ k_fb
+        s = q_aug[t] + a_t @ s @ a_aug - g.T @ k_aug
         s = 0.5 * (s + s.T)
-        v = q_ref[t] + ad_t @ v - k_fb.T @ g_vec
-        gains[t] = k_fb
-        k_ff[t] = sol[:, n]
-        s_mat[t] = s
-        s_vec[t] = v
-    feedforward = k_ff - np.einsum("tij,tj->ti", gains, ref)
+        gains[t] = k_aug
+        s_aug[t] = s
+    k_fb = gains[:, :, :n]
+    feedforward = -gains[:, :, n] - np.einsum("tij,tj->ti", k_fb, ref)
+    s_mat = s_aug[:, :n, :n]
     ref_ext = np.vstack([ref, ref[-1:]])
-    offset = s_vec - np.einsum("tij,tj->ti", s_mat, ref_ext)
-    return FiniteHorizonSolution(gains, feedforward, s_mat, offset)
+    offset = -s_aug[:, :n, n] - np.einsum("tij,tj->ti", s_mat, ref_ext)
+    return FiniteHorizonSolution(
+        np.ascontiguousarray(k_fb), feedforward, np.ascontiguousarray(s_mat), offset
+    )

@@ -1,0 +1,171 @@
+"""Speed of the minimal-intervention controller gains (issue 3).
+
+Run from the repository root::
+
+    python benchmarks/bench_control.py [--repeat R] [--blas-threads T]
+
+Both sides run in this one process on the same data, interleaved repeat by
+repeat; medians, the min-max spread and the ratio of the medians are printed
+next to the goal:
+
+1. Infinite-horizon gains for N=1,000 GMR rows, D=3 (``LQRImpedance.gains``,
+   closed form eq. 5.2.10, batched) against a loop of
+   ``scipy.linalg.solve_continuous_are`` on ``Q = diag(Sigma_t^{-1}, 0)``,
+   ``R = r I``. Goal: >= 200x, same gains to 1e-8 (relative).
+2. Online: the gains of one row (a (1, 12) float64 ndarray), microseconds per
+   call of ``gains`` and of ``transform``. Goal: <= 20 us.
+3. Finite horizon with feedforward, 1,000 steps, D=3 (the backward Riccati
+   recursion): time, and its ratio to the infinite-horizon batch of 1.
+4. For information: one ``solve_continuous_are`` of the D=3 double integrator,
+   ours (ordered Schur, balancing, Newton refinement) against scipy's; and the
+   per-row ARE path of ``LQRImpedance`` (a matrix velocity cost, no closed form).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from _timing import blas_line, interleaved, median, spread
+from scipy import linalg
+from threadpoolctl import threadpool_limits
+
+from skpbd.control import LQRImpedance, double_integrator, solve_continuous_are
+
+N, D, R = 1000, 3, 1e-2
+
+
+def gmr_rows(n: int, d: int, rng: np.random.Generator) -> np.ndarray:
+    """Rows ``[mean, vec(cov)]`` with covariances of condition number up to ~1e3."""
+    x = rng.normal(size=(n, d, d))
+    cov = 0.01 * (x @ np.swapaxes(x, 1, 2) + 0.05 * np.eye(d))
+    return np.hstack([rng.normal(size=(n, d)), cov.reshape(n, -1)])
+
+
+def scipy_gains(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a, b = double_integrator(D)
+    cov = rows[:, D:].reshape(-1, D, D)
+    kp = np.empty_like(cov)
+    kv = np.empty_like(cov)
+    for t in range(len(rows)):
+        q = linalg.block_diag(np.linalg.inv(cov[t]), np.zeros((D, D)))
+        p = linalg.solve_continuous_are(a, b, q, R * np.eye(D))
+        k = b.T @ p / R
+        kp[t], kv[t] = k[:, :D], k[:, D:]
+    return kp, kv
+
+
+def relative_diff(got: np.ndarray, want: np.ndarray) -> float:
+    """Largest per-row ``max|got - want| / max|want|``."""
+    num = np.abs(got - want).max(axis=(1, 2))
+    return float((num / np.abs(want).max(axis=(1, 2))).max())
+
+
+def bench_infinite(rows, repeat):
+    est = LQRImpedance(control_cost=R).fit(rows)
+    times = interleaved(
+        {
+            "ours (batch)": lambda: est.gains(rows),
+            "scipy loop": lambda: scipy_gains(rows),
+        },
+        repeat=repeat,
+    )
+    kp, kv, _ = est.gains(rows)
+    kp_ref, kv_ref = scipy_gains(rows)
+    diff = max(relative_diff(kp, kp_ref), relative_diff(kv, kv_ref))
+    print(f"1. infinite-horizon gains, N={N} rows, D={D}")
+    for name in times:
+        print(f"   {name:14s} {spread(times[name])}")
+    ratio = median(times["scipy loop"]) / median(times["ours (batch)"])
+    print(
+        f"   ratio scipy/ours {ratio:.0f}x  (goal >= 200x); max relative gain "
+        f"diff {diff:.1e} (goal <= 1e-8)"
+    )
+    return median(times["ours (batch)"])
+
+
+def bench_online(rows, repeat):
+    est = LQRImpedance(control_cost=R).fit(rows)
+    row = rows[:1].copy()
+    times = interleaved(
+        {"gains": lambda: est.gains(row), "transform": lambda: est.transform(row)},
+        repeat=repeat,
+        number=5000,
+    )
+    one = est.gains(row)
+    batch = est.gains(rows[:2])
+    agree = max(
+        np.abs(one.stiffness[0] - batch.stiffness[0]).max(),
+        np.abs(one.damping[0] - batch.damping[0]).max(),
+    )
+    print(f"2. online: one (1, {rows.shape[1]}) float64 row")
+    for name in times:
+        print(
+            f"   {name:10s} {spread(times[name], 1e6, 'us')} per call (goal <= 20 us)"
+        )
+    print(f"   one-row lane vs batch path max |diff| {agree:.1e}")
+
+
+def bench_finite(rows, t_infinite, repeat):
+    est = LQRImpedance(horizon="finite", dt=0.01, control_cost=R, feedforward=True)
+    est.fit(rows)
+    times = interleaved({"finite": lambda: est.gains(rows)}, repeat=repeat)["finite"]
+    print(f"3. finite horizon with feedforward, {N} steps, D={D}")
+    print(f"   time  {spread(times)}")
+    print(
+        f"   ratio finite/infinite-batch {median(times) / t_infinite:.1f}x "
+        "(a sequential recursion against one batched closed form)"
+    )
+
+
+def bench_are(rows, repeat):
+    a, b = double_integrator(D)
+    cov = rows[0, D:].reshape(D, D)
+    q = linalg.block_diag(np.linalg.inv(cov), np.zeros((D, D)))
+    r = R * np.eye(D)
+    times = interleaved(
+        {
+            "ours": lambda: solve_continuous_are(a, b, q, r),
+            "scipy": lambda: linalg.solve_continuous_are(a, b, q, r),
+        },
+        repeat=repeat,
+        number=50,
+    )
+    p, p_ref = solve_continuous_are(a, b, q, r), linalg.solve_continuous_are(a, b, q, r)
+    general = LQRImpedance(control_cost=R, velocity_cost=np.diag([0.1, 0.2, 0.3]))
+    general.fit(rows[:100])
+    t_gen = interleaved({"g": lambda: general.gains(rows[:100])}, repeat=3)["g"]
+    print(f"4. one ARE, D={D} double integrator (n=6, m=3)")
+    for name in times:
+        print(f"   {name:6s} {spread(times[name], 1e6, 'us')} per call")
+    print(
+        f"   max relative |P diff| {np.abs(p - p_ref).max() / np.abs(p_ref).max():.1e}"
+    )
+    print(
+        "   LQRImpedance per-row ARE path (matrix velocity cost), 100 rows: "
+        f"{spread(t_gen)}"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5, help="repeats per timing")
+    parser.add_argument(
+        "--blas-threads",
+        type=int,
+        default=None,
+        help="cap the BLAS threads (threadpoolctl); default: as is",
+    )
+    args = parser.parse_args()
+    if args.blas_threads is not None:
+        threadpool_limits(args.blas_threads, user_api="blas")
+    print(blas_line())
+    rows = gmr_rows(N, D, np.random.default_rng(0))
+    t_inf = bench_infinite(rows, args.repeat)
+    bench_online(rows, args.repeat)
+    bench_finite(rows, t_inf, args.repeat)
+    bench_are(rows, args.repeat)
+
+
+if __name__ == "__main__":
+    main()
