@@ -232,43 +232,46 @@ class RowTerms(NamedTuple):
 
     Attributes
     ----------
-    whiten : ndarray of shape (K * D_in, D_in)
-        Stacked ``L_i^{-1}``.
-    whitened_mean : ndarray of shape (K * D_in,)
-        Stacked ``L_i^{-1} mu_i^I``.
+    stacked : ndarray of shape (K * D_in + K * D_out, D_in)
+        ``L_i^{-1} / sqrt(2)`` for every component, then the slopes ``A_i``, so
+        that one matrix-vector product gives the whitened inputs and the
+        component means.
+    stacked_offset : ndarray of shape (K * D_in + K * D_out,)
+        ``-L_i^{-1} mu_i^I / sqrt(2)``, then the offsets ``b_i``.
     log_const : ndarray of shape (K,)
         ``log pi_i - (log|Sigma_i^I| + D_in log 2 pi) / 2``.
-    slope : ndarray of shape (K * D_out, D_in)
-    offset : ndarray of shape (K * D_out,)
     cond_cov : ndarray of shape (K, D_out * D_out)
+    n_whitened : int
+        ``K * D_in``, where the means start in ``stacked``.
     """
 
-    whiten: np.ndarray
-    whitened_mean: np.ndarray
+    stacked: np.ndarray
+    stacked_offset: np.ndarray
     log_const: np.ndarray
-    slope: np.ndarray
-    offset: np.ndarray
     cond_cov: np.ndarray
+    n_whitened: int
 
 
 def row_terms(terms: GMRTerms) -> RowTerms:
     """Flatten mixture-level GMR terms for :func:`moments_row`."""
     k, d_out, d_in = terms.slope.shape
+    half = np.sqrt(0.5)
+    whiten = terms.inv_chol_in.reshape(k * d_in, d_in) * half
+    whitened_mean = np.einsum("kij,kj->ki", terms.inv_chol_in, terms.mean_in) * half
     return RowTerms(
-        whiten=terms.inv_chol_in.reshape(k * d_in, d_in),
-        whitened_mean=np.einsum("kij,kj->ki", terms.inv_chol_in, terms.mean_in).ravel(),
+        stacked=np.vstack([whiten, terms.slope.reshape(k * d_out, d_in)]),
+        stacked_offset=np.concatenate([-whitened_mean.ravel(), terms.offset.ravel()]),
         log_const=terms.log_weights - 0.5 * (terms.log_det_in + d_in * _gauss.LOG_2PI),
-        slope=terms.slope.reshape(k * d_out, d_in),
-        offset=terms.offset.ravel(),
         cond_cov=terms.cond_cov.reshape(k, d_out * d_out),
+        n_whitened=k * d_in,
     )
 
 
 def moments_row(rt: RowTerms, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """GMR mean and covariance for one query, the same formulas as :func:`moments`.
 
-    Written for the smallest number of numpy calls: a robot calls it once per
-    control tick.
+    Written for the smallest number of numpy calls (about fifteen): a robot calls
+    it once per control tick.
 
     Parameters
     ----------
@@ -281,12 +284,17 @@ def moments_row(rt: RowTerms, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     cov : ndarray of shape (D_out, D_out)
     """
     k = rt.log_const.shape[0]
-    z = rt.whiten @ x - rt.whitened_mean
+    v = rt.stacked @ x
+    v += rt.stacked_offset
+    z = v[: rt.n_whitened]
     z *= z
-    log_p = rt.log_const - 0.5 * z.reshape(k, -1).sum(axis=1)
+    if rt.n_whitened == k:  # one input column
+        log_p = rt.log_const - z
+    else:
+        log_p = rt.log_const - z.reshape(k, -1).sum(axis=1)
     h = np.exp(log_p - log_p.max())
     h /= h.sum()
-    mu = (rt.slope @ x + rt.offset).reshape(k, -1)
+    mu = v[rt.n_whitened :].reshape(k, -1)
     mean = h @ mu
     dev = mu - mean
     cov = (h @ rt.cond_cov).reshape(len(mean), -1) + (dev.T * h) @ dev
