@@ -252,18 +252,50 @@ class RowTerms(NamedTuple):
     n_whitened: int
 
 
+def pack_row_terms(
+    *,
+    whiten: np.ndarray,
+    whitened_mean: np.ndarray,
+    log_const: np.ndarray,
+    slope: np.ndarray,
+    offset: np.ndarray,
+    cond_cov: np.ndarray,
+) -> RowTerms:
+    """Pack per-component pieces into :class:`RowTerms`.
+
+    Parameters
+    ----------
+    whiten : ndarray of shape (K * D_in, D_in)
+        Stacked ``L_i^{-1}`` (any factor ``W_i`` with ``W_i^T W_i`` the input
+        precision).
+    whitened_mean : ndarray of shape (K * D_in,)
+        Stacked ``W_i mu_i^I``.
+    log_const : ndarray of shape (K,)
+        ``log pi_i - (log|Sigma_i^I| + D_in log 2 pi) / 2``.
+    slope : ndarray of shape (K * D_out, D_in)
+    offset : ndarray of shape (K * D_out,)
+    cond_cov : ndarray of shape (K, D_out * D_out)
+    """
+    half = np.sqrt(0.5)
+    return RowTerms(
+        stacked=np.vstack([whiten * half, slope]),
+        stacked_offset=np.concatenate([-half * whitened_mean, offset]),
+        log_const=log_const,
+        cond_cov=cond_cov,
+        n_whitened=whiten.shape[0],
+    )
+
+
 def row_terms(terms: GMRTerms) -> RowTerms:
     """Flatten mixture-level GMR terms for :func:`moments_row`."""
     k, d_out, d_in = terms.slope.shape
-    half = np.sqrt(0.5)
-    whiten = terms.inv_chol_in.reshape(k * d_in, d_in) * half
-    whitened_mean = np.einsum("kij,kj->ki", terms.inv_chol_in, terms.mean_in) * half
-    return RowTerms(
-        stacked=np.vstack([whiten, terms.slope.reshape(k * d_out, d_in)]),
-        stacked_offset=np.concatenate([-whitened_mean.ravel(), terms.offset.ravel()]),
+    return pack_row_terms(
+        whiten=terms.inv_chol_in.reshape(k * d_in, d_in),
+        whitened_mean=np.einsum("kij,kj->ki", terms.inv_chol_in, terms.mean_in).ravel(),
         log_const=terms.log_weights - 0.5 * (terms.log_det_in + d_in * _gauss.LOG_2PI),
+        slope=terms.slope.reshape(k * d_out, d_in),
+        offset=terms.offset.ravel(),
         cond_cov=terms.cond_cov.reshape(k, d_out * d_out),
-        n_whitened=k * d_in,
     )
 
 
