@@ -32,9 +32,8 @@ from _timing import blas_line, interleaved, median, spread
 from sklearn.exceptions import ConvergenceWarning
 
 from skpbd import _gauss
-from skpbd.mixture import GMM
+from skpbd.mixture import GMM, WrappedGMM
 from skpbd.mixture._wrapped import (
-    WrappedGMM,
     lattice,
     m_step,
     wrap,

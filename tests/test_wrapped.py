@@ -17,10 +17,9 @@ from scipy.stats import multivariate_normal
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
-from skpbd.mixture import GMM
+from skpbd.mixture import GMM, WrappedGMM
 from skpbd.mixture._wrapped import (
     MAX_OFFSETS,
-    WrappedGMM,
     check_period,
     gmr_moments,
     gmr_terms,
@@ -623,3 +622,17 @@ def test_one_row_lane_matches_the_batch(period):
         m1, c1 = model.predict(q[i : i + 1], return_cov=True)
         assert_allclose(m1[0], mean[i], rtol=1e-12, atol=1e-14)
         assert_allclose(c1[0], cov[i], rtol=1e-12, atol=1e-14)
+
+
+def test_density_model_predict_proba_sums_over_the_lattice():
+    rng = np.random.default_rng(24)
+    period = np.array([TWO_PI, 0.0])
+    Z = clusters(rng, [[0.05, 0.0], [3.0, 2.0]], [0.3, 0.3], [100, 100], period)
+    model = WrappedGMM(2, period=[TWO_PI, None], random_state=0).fit(Z)
+    proba = model.predict_proba(Z)
+    assert proba.shape == (200, 2)
+    assert_allclose(proba.sum(1), 1.0, rtol=1e-12)
+    # The straddling cluster (first 100 points) is one component on both sides.
+    labels = proba.argmax(1)
+    assert len(set(labels[:100])) == 1 and len(set(labels[100:])) == 1
+    assert labels[0] != labels[150]
