@@ -517,6 +517,14 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
             moment-matched mean and covariance.
         """
         check_is_fitted(self)
+        in_idx, out_idx, X_in = self._condition_args(X_in, in_features, out_features)
+        terms = self._gmr_terms(in_idx, out_idx)
+        weights, means, covs = _gmr.conditional_mixture(terms, X_in)
+        mean, cov = _gmr.moments(terms, X_in, return_cov=True)
+        return ConditionalMixture(weights, means, covs, mean, cov)
+
+    def _condition_args(self, X_in, in_features, out_features):
+        """Resolved column indices and validated queries for :meth:`condition`."""
         in_idx = self._resolve_columns(in_features, "in_features")
         if out_features is None:
             out_idx = np.setdiff1d(np.arange(self._n_joint), in_idx)
@@ -534,10 +542,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
             raise ValueError(
                 f"X_in must have shape (N, {len(in_idx)}); got {X_in.shape}."
             )
-        terms = self._gmr_terms(in_idx, out_idx)
-        weights, means, covs = _gmr.conditional_mixture(terms, X_in)
-        mean, cov = _gmr.moments(terms, X_in, return_cov=True)
-        return ConditionalMixture(weights, means, covs, mean, cov)
+        return in_idx, out_idx, X_in
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
