@@ -618,3 +618,42 @@ def test_finite_horizon_bad_input(kwargs, match):
     } | kwargs
     with pytest.raises(ValueError, match=match):
         solve_finite_horizon_lqr(**args)
+
+
+def _continuous_offsets(a, b, q, r, ref, ref_dot, dt, derivative=True):
+    """Euler backward integration of the Riccati ODE (eq. 5.1.27) and of the
+    feedforward ODE -d' = A^T d - P G d + P xi_hat' - P A xi_hat (eq. 5.1.28,
+    corrected); ``derivative=False`` uses the printed ``P xi_hat`` instead."""
+    g = b @ b.T / r
+    p = np.zeros_like(q)
+    d = np.zeros(len(q))
+    out = [d]
+    for k in range(len(ref) - 1, -1, -1):
+        drive = ref_dot[k] if derivative else ref[k]
+        d_new = d + dt * (a.T @ d - p @ g @ d + p @ drive - p @ a @ ref[k])
+        p = p + dt * (a.T @ p + p @ a - p @ g @ p + q)
+        d = d_new
+        out.append(d)
+    return np.array(out[::-1])
+
+
+def test_feedforward_converges_to_the_corrected_ode():
+    """Eq. 5.1.28 with B^T and the reference derivative is the dt -> 0 limit of
+    the exact discrete offsets; the printed form (P xi_hat) is not."""
+    a, b = double_integrator(1)
+    q, r = np.diag([100.0, 0.0]), 0.1
+    errors, printed = [], []
+    for dt in (2e-3, 1e-3):
+        t = np.arange(int(round(2.0 / dt))) * dt
+        ref = np.column_stack([np.sin(2 * t), np.zeros_like(t)])
+        ref_dot = np.column_stack([2 * np.cos(2 * t), np.zeros_like(t)])
+        sol = solve_finite_horizon_lqr(a, b, q, r, dt=dt, reference=ref)
+        cont = _continuous_offsets(a, b, q, r, ref, ref_dot, dt)
+        wrong = _continuous_offsets(a, b, q, r, ref, ref_dot, dt, derivative=False)
+        early = slice(0, len(t) // 2)  # away from the end of the horizon
+        scale = np.abs(sol.offset[early]).max()
+        errors.append(np.abs(sol.offset[early] - cont[early]).max() / scale)
+        printed.append(np.abs(sol.offset[early] - wrong[early]).max() / scale)
+    assert errors[1] < 0.01
+    np.testing.assert_allclose(errors[0] / errors[1], 2.0, rtol=0.1)  # O(dt)
+    assert min(printed) > 0.5

@@ -547,7 +547,10 @@ def solve_finite_horizon_lqr(
     (eq. 5.1.28 with its errata corrected: ``B^T`` and the derivative of the
     reference), and the control becomes ``u = +R^{-1} B^T (P e + d)``: with
     ``lambda = -P e - d`` (eq. 5.1.24), ``u = -R^{-1} B^T lambda`` (eq. 5.1.21)
-    has a plus sign, not the minus printed in eq. 5.1.30.
+    has a plus sign, not the minus printed in eq. 5.1.30. (Eq. 5.1.25 as printed,
+    ``-P xi' + P xi'``, should read ``-P xi_hat' + P xi'``.) The discrete solution
+    is checked against a batch least-squares solution of the whole horizon in
+    the tests.
 
     Parameters
     ----------
