@@ -10,8 +10,7 @@ from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from skpbd.datasets import make_tp_demonstrations
 from skpbd.frames import from_affine, project
-from skpbd.mixture import GMM
-from skpbd.mixture._tpgmm import TPGMM
+from skpbd.mixture import GMM, TPGMM
 
 
 @parametrize_with_checks(
@@ -185,7 +184,9 @@ def test_product_equals_brute_force_density_product(fitted):
             points
         )
         gap = log_product - log_factors
-        np.testing.assert_allclose(gap, gap[0], rtol=0, atol=1e-9)
+        # Constant up to rounding, relative to the size of the log-densities.
+        scale = 1.0 + np.abs(log_factors)
+        assert (np.abs(gap - gap[0]) <= 1e-12 * (scale + scale[0])).all()
     np.testing.assert_array_equal(gmm.weights_, fitted.weights_)
 
 
@@ -410,3 +411,28 @@ def test_density_only_model():
     np.testing.assert_allclose(tp.score_samples(X), gmm.score_samples(X), rtol=1e-12)
     with pytest.raises(ValueError, match="no y to predict"):
         tp.predict(X)
+
+
+def test_pipeline_routes_frames_to_lqr(task_data):
+    """TPGMM -> LQRImpedance in a Pipeline, frames routed as metadata."""
+    from sklearn import config_context
+    from sklearn.pipeline import make_pipeline
+
+    from skpbd.control import LQRImpedance
+
+    X, local, frames = task_data.X, task_data.local, task_data.frames
+    t = np.linspace(0, 1, 11)[:, None]
+    new = _situation()
+    with config_context(enable_metadata_routing=True):
+        pipe = make_pipeline(
+            TPGMM(n_components=3, random_state=0).set_transform_request(frames=True),
+            LQRImpedance(control_cost=1e-2),
+        )
+        pipe.fit(X, local, frames=frames)
+        out = pipe.transform(t, frames=new)
+    tp = TPGMM(n_components=3, random_state=0).fit(X, local)
+    lqr = LQRImpedance(control_cost=1e-2).fit(tp.transform(X, frames))
+    np.testing.assert_allclose(out, lqr.transform(tp.transform(t, new)), atol=1e-12)
+    np.testing.assert_allclose(
+        tp.fit_transform(X, local, frames=frames), tp.transform(X, frames), atol=0
+    )

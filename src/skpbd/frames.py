@@ -45,31 +45,42 @@ def _first_bad(mask: np.ndarray) -> tuple[int, ...]:
     return tuple(int(i) for i in np.argwhere(mask)[0])
 
 
-def _invert_checked(a: np.ndarray, name: str) -> np.ndarray:
-    """``A^{-1}`` of stacked matrices, refusing singular ones with their position."""
-    d = a.shape[-1]
-    n_lead = a.ndim - 2
+def _invert_checked(mats: np.ndarray, name: str, d: int) -> np.ndarray:
+    """Inverse of stacked matrices whose leading ``d x d`` block is a frame's ``A``.
+
+    ``mats`` is either ``A`` itself or the homogeneous ``[[A, b], [0, 1]]``, whose
+    inverse has ``A^{-1}`` as its leading block. Singular ``A`` are refused with
+    their position.
+    """
+    n_lead = mats.ndim - 2
     try:
-        a_inv = np.linalg.inv(a)
+        inv = np.linalg.inv(mats)
     except np.linalg.LinAlgError:
         # An exact zero pivot somewhere: find it with the singular values.
-        sv = np.linalg.svd(a, compute_uv=False)
+        sv = np.linalg.svd(mats[..., :d, :d], compute_uv=False)
         rcond = sv[..., -1] / np.maximum(sv[..., 0], np.finfo(float).tiny)
         index = _first_bad(rcond == rcond.min())
         raise ValueError(
             f"{name}: the matrix A of {_where(index, n_lead)} is singular; every "
             "frame needs an invertible A."
         ) from None
-    kappa = np.linalg.norm(a, axis=(-2, -1)) * np.linalg.norm(a_inv, axis=(-2, -1))
-    bad = ~(kappa * (d * _RCOND_EPS) < 1.0)
-    if bad.any():
-        index = _first_bad(bad)
-        raise ValueError(
-            f"{name}: the matrix A of {_where(index, n_lead)} is singular to "
-            f"working precision (condition number {kappa[index]:.3g}); every frame "
-            "needs an invertible A."
+    a, a_inv = mats[..., :d, :d], inv[..., :d, :d]
+    limit = 1.0 / (d * _RCOND_EPS) ** 2
+    # Squared Frobenius condition numbers; their bound by the totals over the
+    # stack (two calls) settles the usual case, the per-frame values name a culprit.
+    total = np.vdot(a, a) * np.vdot(a_inv, a_inv)
+    if not total < limit:
+        kappa2 = np.einsum("...ij,...ij->...", a, a) * np.einsum(
+            "...ij,...ij->...", a_inv, a_inv
         )
-    return a_inv
+        if not kappa2.max() < limit:  # also catches NaN from overflow
+            index = _first_bad(~(kappa2 < limit))
+            raise ValueError(
+                f"{name}: the matrix A of {_where(index, n_lead)} is singular to "
+                f"working precision (condition number {np.sqrt(kappa2[index]):.3g}); "
+                "every frame needs an invertible A."
+            )
+    return inv
 
 
 def check_frames(
@@ -120,7 +131,7 @@ def _check_and_invert(
     n_dims: int | None = None,
     name: str = "frames",
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`check_frames`, also returning ``A^{-1}`` of shape (..., D, D)."""
+    """:func:`check_frames`, also returning the inverse frames (same shape)."""
     frames = np.asarray(frames, dtype=float)
     if frames.ndim not in (3, 4) or frames.shape[-1] != frames.shape[-2]:
         raise ValueError(
@@ -151,25 +162,21 @@ def _check_and_invert(
             f"{n_dims + 1})."
         )
     n_lead = frames.ndim - 2
-    finite = np.isfinite(frames).all(axis=(-2, -1))
-    if not finite.all():
-        index = _first_bad(~finite)
+    if not np.isfinite(frames).all():
+        index = _first_bad(~np.isfinite(frames).all(axis=(-2, -1)))
         raise ValueError(
             f"{name}: {_where(index, n_lead)} contains NaN or infinite values."
         )
     last = frames[..., d, :]
-    bottom = np.zeros(d + 1)
-    bottom[d] = 1.0
-    ok = (last == bottom).all(axis=-1)
-    if not ok.all():
-        index = _first_bad(~ok)
+    if last[..., :d].any() or (last[..., d] != 1.0).any():
+        bottom = np.eye(d + 1)[d]
+        index = _first_bad((last != bottom).any(axis=-1))
         raise ValueError(
             f"{name}: the last row of {_where(index, n_lead)} is "
             f"{frames[index][d].tolist()}; a homogeneous frame [[A, b], [0, 1]] "
             "ends with [0, ..., 0, 1]."
         )
-    a_inv = _invert_checked(frames[..., :d, :d], name)
-    return frames, a_inv
+    return frames, _invert_checked(frames, name, d)
 
 
 def from_affine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -210,7 +217,7 @@ def from_affine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         ) from None
     if not (np.isfinite(a).all() and np.isfinite(b).all()):
         raise ValueError("a and b must be finite; got NaN or infinite values.")
-    _invert_checked(a, "a")
+    _invert_checked(a, "a", d)
     frames = np.zeros(lead + (d + 1, d + 1))
     frames[..., :d, :d] = a
     frames[..., :d, d] = b
@@ -302,13 +309,11 @@ def invert(frames: np.ndarray) -> np.ndarray:
     ndarray of the same shape
         The frame of the global coordinate system seen from each frame.
     """
-    frames, a_inv = _check_and_invert(frames)
+    frames, inv = _check_and_invert(frames)
     d = frames.shape[-1] - 1
-    out = np.zeros_like(frames)
-    out[..., :d, :d] = a_inv
-    out[..., :d, d] = -np.einsum("...ij,...j->...i", a_inv, frames[..., :d, d])
-    out[..., d, d] = 1.0
-    return out
+    inv[..., d, :d] = 0.0  # exactly, whatever the rounding of the LU solve
+    inv[..., d, d] = 1.0
+    return inv
 
 
 def _check_points(y: np.ndarray, name: str, ndim: int) -> np.ndarray:
@@ -337,10 +342,10 @@ def project(y: np.ndarray, frames: np.ndarray) -> np.ndarray:
         tensor, sample-major).
     """
     y = _check_points(y, "y", 2)
-    frames, a_inv = _check_and_invert(frames, n_samples=y.shape[0], n_dims=y.shape[1])
+    frames, inv = _check_and_invert(frames, n_samples=y.shape[0], n_dims=y.shape[1])
     d = y.shape[1]
     diff = y[:, None, :] - frames[..., :d, d]
-    return np.einsum("...ij,...j->...i", a_inv, diff)
+    return np.einsum("...ij,...j->...i", inv[..., :d, :d], diff)
 
 
 def unproject(y_local: np.ndarray, frames: np.ndarray) -> np.ndarray:

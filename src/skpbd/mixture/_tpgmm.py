@@ -50,8 +50,11 @@ from ._gmm import _CANCELLATION_LIMIT, GMM
 class _FrameData:
     """Every frame's joint data ``[x, y^(j)]`` side by side, centred: (N, P * Dj).
 
-    The same statistics as the GMM's centred data (one frame: identical), built
-    lazily.
+    ``features`` holds ``[1, z, upper(z z^T)]`` of every sample (frame after frame
+    for the last two): the M-step's weighted counts, means and second moments, and
+    the E-step's quadratic forms, are each one matrix product with it. Centring on
+    the data mean keeps the one-pass moments and the expanded quadratic forms
+    accurate (as in the GMM); with one frame the centred data are the GMM's.
     """
 
     def __init__(self, Z: np.ndarray, n_in: int, n_frames: int):
@@ -66,67 +69,102 @@ class _FrameData:
         joint = joint.reshape(n, -1)
         self.shift = joint.mean(axis=0)
         self.centered = joint - self.shift
+        self.upper = np.triu_indices(self.dim)
+        # z^T Lambda z = sum over the upper triangle of (1 or 2) Lambda_ab z_a z_b.
+        self.pair_factor = np.where(self.upper[0] == self.upper[1], 1.0, 2.0)
 
     @cached_property
-    def upper(self) -> tuple[np.ndarray, np.ndarray]:
-        return np.triu_indices(self.dim)
-
-    @cached_property
-    def centered_t(self) -> np.ndarray:
-        """The centred data with the sample axis last, (P * Dj, N)."""
-        return np.ascontiguousarray(self.centered.T)
-
-    @cached_property
-    def products(self) -> np.ndarray:
-        """Upper-triangular entries of ``z z^T`` per sample and frame, (N, P * T)."""
+    def features(self) -> np.ndarray:
+        """``[1, z, upper(z z^T)]`` per sample, (N, 1 + P * Dj + P * T)."""
+        n = len(self.centered)
         i, j = self.upper
-        z = self.centered.reshape(len(self.centered), self.n_frames, self.dim)
-        return (z[:, :, i] * z[:, :, j]).reshape(len(z), -1)
+        z = self.centered.reshape(n, self.n_frames, self.dim)
+        products = (z[:, :, i] * z[:, :, j]).reshape(n, -1)
+        return np.hstack([np.ones((n, 1)), self.centered, products])
 
 
-def _terms_from_information(
-    log_weights: np.ndarray, lam: np.ndarray, info: np.ndarray, n_in: int
-) -> _gmr.GMRTerms:
-    """GMR terms of Gaussians given in canonical form, conditioned on the inputs.
+def _condition_square_root(root: np.ndarray, n_out: int) -> tuple:
+    """Conditional and input-marginal pieces of square-root information factors.
 
     Parameters
     ----------
-    log_weights : ndarray of shape (..., K)
-    lam : ndarray of shape (..., K, Dj, Dj)
-        Precision matrices; the first ``n_in`` coordinates are the inputs.
-    info : ndarray of shape (..., K, Dj)
-        Information vectors ``Lambda mu``.
-    n_in : int
+    root : ndarray of shape (..., K, Dj, Dj + 1)
+        ``[R, s]`` with ``R`` upper triangular, ``Lambda = R^T R`` and information
+        ``xi = R^T s``, the variables ordered outputs first: ``R = [[R_OO, R_OI],
+        [0, R_II]]``.
+    n_out : int
 
     Returns
     -------
-    GMRTerms
-        ``inv_chol_in`` holds ``R^T`` for the Cholesky factor ``R`` of the input
-        marginal's precision, any square root of ``Sigma_I^{-1}`` serving GMR.
+    slope : ndarray of shape (..., K, D, n_in)
+        ``-R_OO^{-1} R_OI``.
+    offset : ndarray of shape (..., K, D)
+        ``R_OO^{-1} s_O``; with the slope, ``E[y | x] = slope x + offset``.
+    cond_cov : ndarray of shape (..., K, D, D)
+        ``Lambda_OO^{-1} = R_OO^{-1} R_OO^{-T}``.
+    r_ii : ndarray of shape (..., K, n_in, n_in)
+        Square root of the input marginal's precision ``R_II^T R_II`` (the Schur
+        complement of ``Lambda_OO``): the marginal is ``N(R_II^{-1} s_I,
+        (R_II^T R_II)^{-1})``.
+    s_i : ndarray of shape (..., K, n_in)
     """
-    q = n_in
-    l_ii, l_oi, l_oo = lam[..., :q, :q], lam[..., q:, :q], lam[..., q:, q:]
-    chol_oo = _gauss.cholesky(l_oo, name="product precision (outputs)")
-    inv_oo = _gauss.inv_cholesky(chol_oo)
-    cond_cov = _gauss.symmetrize(np.swapaxes(inv_oo, -1, -2) @ inv_oo)
-    slope = -cond_cov @ l_oi
-    info_o = info[..., q:]
-    offset = np.einsum("...ij,...j->...i", cond_cov, info_o)
-    prec_in = _gauss.symmetrize(l_ii + np.swapaxes(l_oi, -1, -2) @ slope)
-    info_in = info[..., :q] + np.einsum("...ji,...j->...i", slope, info_o)
-    chol_in = _gauss.cholesky(prec_in, name="product precision (inputs)")
-    inv_in = _gauss.inv_cholesky(chol_in)
-    mean_in = np.einsum(
-        "...ji,...j->...i", inv_in, np.einsum("...ij,...j->...i", inv_in, info_in)
+    d = n_out
+    try:  # triangular R_OO: LU with pivoting is backward stable here
+        inv_oo = np.linalg.inv(root[..., :d, :d])
+    except np.linalg.LinAlgError:
+        raise ValueError(
+            "the product of the transformed frame Gaussians is degenerate; check "
+            "the frames for extreme scales."
+        ) from None
+    solved = inv_oo @ root[..., :d, d:]  # [R_OO^{-1} R_OI, R_OO^{-1} s_O]
+    cond_cov = inv_oo @ np.swapaxes(inv_oo, -1, -2)  # symmetric: M M^T
+    return (
+        -solved[..., :-1],
+        solved[..., -1],
+        cond_cov,
+        root[..., d:, d:-1],
+        root[..., d:, -1],
     )
+
+
+def _terms_from_square_root(
+    log_weights: np.ndarray, root: np.ndarray, n_out: int
+) -> _gmr.GMRTerms:
+    """GMR terms (inputs -> outputs) of mixtures given by square-root factors.
+
+    ``root`` as in :func:`_condition_square_root`; ``inv_chol_in`` holds ``R_II``,
+    a square root of the input marginal's precision, which is all GMR needs.
+    """
+    slope, offset, cond_cov, r_ii, s_i = _condition_square_root(root, n_out)
+    diag_in = np.diagonal(r_ii, axis1=-2, axis2=-1)
     return _gmr.GMRTerms(
         log_weights=log_weights,
-        mean_in=mean_in,
-        inv_chol_in=np.swapaxes(chol_in, -1, -2),
-        log_det_in=-_gauss.log_det_from_cholesky(chol_in),
+        mean_in=np.linalg.solve(r_ii, s_i[..., None])[..., 0],
+        inv_chol_in=r_ii,
+        log_det_in=-2.0 * np.log(np.abs(diag_in)).sum(axis=-1),
         slope=slope,
         offset=offset,
         cond_cov=cond_cov,
+    )
+
+
+def _row_terms_from_square_root(
+    log_weights: np.ndarray, root: np.ndarray, n_out: int
+) -> _gmr.RowTerms:
+    """The one-query GMR terms straight from ``root`` (K, Dj, Dj + 1).
+
+    The whitened input means ``R_II mu_I`` are ``s_I`` itself: no solve.
+    """
+    slope, offset, cond_cov, r_ii, s_i = _condition_square_root(root, n_out)
+    k, q = s_i.shape
+    diag_in = np.abs(np.diagonal(r_ii, axis1=-2, axis2=-1))
+    return _gmr.pack_row_terms(
+        whiten=r_ii.reshape(k * q, q),
+        whitened_mean=s_i.reshape(-1),
+        log_const=log_weights + np.log(diag_in).sum(-1) - 0.5 * q * _gauss.LOG_2PI,
+        slope=slope.reshape(k * n_out, q),
+        offset=offset.reshape(-1),
+        cond_cov=cond_cov.reshape(k, n_out * n_out),
     )
 
 
@@ -295,10 +333,12 @@ class TPGMM(BaseMixture):
     def _m_step(self, data, resp):
         """M-step, eq. 6.0.2-6.0.4, then regularization (eq. 2.1.1-2.1.2)."""
         k, p, dj = resp.shape[1], data.n_frames, data.dim
-        nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
-        means_c = ((resp.T @ data.centered) / nk[:, None]).reshape(k, p, dj)
+        sums = resp.T @ data.features  # counts, first and second moments at once
+        nk = sums[:, 0] + 10 * np.finfo(float).eps
+        sums /= nk[:, None]
+        means_c = sums[:, 1 : 1 + p * dj].reshape(k, p, dj)
         i, j = data.upper
-        second = ((resp.T @ data.products) / nk[:, None]).reshape(k, p, -1)
+        second = sums[:, 1 + p * dj :].reshape(k, p, -1)
         cov = np.empty((k, p, dj, dj))
         cov[:, :, i, j] = second
         cov[:, :, j, i] = second
@@ -328,22 +368,22 @@ class TPGMM(BaseMixture):
     def _weighted_log_prob(self, data):
         """``log pi_k + sum_j log N(z^(j) | mu_k^(j), Sigma_k^(j))``, (N, K).
 
-        Eq. 6.0.1 in the log domain. The whitening factors ``U_kj^T`` sit in a
-        block matrix of shape (K * P * Dj, P * Dj), frame j's block in column
-        block j, so one matrix product whitens every frame for every component.
+        Eq. 6.0.1 in the log domain. The Mahalanobis distances of all frames,
+        ``sum_j (z_j - m_kj)^T Lambda_kj (z_j - m_kj)``, expand into one matrix
+        product of the data features ``[1, z, upper(z z^T)]`` with the weights
+        ``[m^T Lambda m, -2 Lambda m, (1|2) Lambda_ab]`` (centred coordinates).
         """
-        z_t = data.centered_t
-        n = z_t.shape[1]
         k, p, dj = self.means_.shape
-        u_t = np.swapaxes(self.precisions_cholesky_, -1, -2)
-        blocks = np.zeros((k, p, dj, p, dj))
-        frame = np.arange(p)
-        blocks[:, frame, :, frame, :] = np.swapaxes(u_t, 0, 1)
-        proj = blocks.reshape(k * p * dj, p * dj) @ z_t
+        lam = self.precisions_
         centre = self.means_ - data.shift.reshape(p, dj)
-        proj -= np.einsum("kpij,kpj->kpi", u_t, centre).reshape(-1, 1)
-        np.square(proj, out=proj)
-        maha = np.add.reduce(proj.reshape(k, p * dj, n), axis=1)
+        eta = np.einsum("kpij,kpj->kpi", lam, centre)
+        i, j = data.upper
+        weights = np.empty((k, data.features.shape[1]))
+        weights[:, 0] = np.einsum("kpi,kpi->k", eta, centre)
+        weights[:, 1 : 1 + p * dj] = -2.0 * eta.reshape(k, -1)
+        weights[:, 1 + p * dj :] = (lam[..., i, j] * data.pair_factor).reshape(k, -1)
+        maha = weights @ data.features.T  # (K, N)
+        np.maximum(maha, 0.0, out=maha)  # rounding of the expanded form
         diag = np.diagonal(self.precisions_cholesky_, axis1=-2, axis2=-1)
         log_det_prec = 2.0 * np.log(np.abs(diag)).sum(axis=(1, 2))
         with np.errstate(divide="ignore"):
@@ -371,8 +411,17 @@ class TPGMM(BaseMixture):
     def _set_state(self, state: dict) -> None:
         for key, value in state.items():
             setattr(self, key, value)
-        # Information vectors Lambda mu of every frame Gaussian, for eq. 6.0.7.
-        self._info_ = np.einsum("kpij,kpj->kpi", self.precisions_, self.means_)
+        # Whitening U_kj^T of every frame Gaussian (Lambda = U U^T) as a block
+        # diagonal, and the whitened means U_kj^T mu_kj, for eq. 6.0.5-6.0.7.
+        k, p, dj = self.means_.shape
+        u_t = np.swapaxes(self.precisions_cholesky_, -1, -2)
+        white = np.zeros((k, p, dj, p, dj))
+        frame = np.arange(p)
+        white[:, frame, :, frame, :] = np.swapaxes(u_t, 0, 1)
+        self._white_ = white.reshape(k, p * dj, p * dj)
+        self._white_mean_ = np.einsum("kpij,kpj->kpi", u_t, self.means_).reshape(k, -1)
+        with np.errstate(divide="ignore"):
+            self._log_weights_ = np.log(self.weights_)
 
     def _gmr_terms(self, in_idx, out_idx) -> _gmr.GMRTerms:
         """GMR terms of the identity situation (every frame at the origin)."""
@@ -393,7 +442,7 @@ class TPGMM(BaseMixture):
         return np.broadcast_to(np.eye(d + 1), (self.n_frames_, d + 1, d + 1))
 
     def _check_frames(self, frames, n_queries: int | None):
-        """Validated frames and their ``A^{-1}``; ``None`` means identity (P=1)."""
+        """Validated frames and their inverses; ``None`` means identity (P=1)."""
         if frames is None:
             if self.n_frames_ != 1:
                 raise ValueError(
@@ -408,46 +457,61 @@ class TPGMM(BaseMixture):
             frames, n_samples=n_queries, n_frames=self.n_frames_, n_dims=self.n_outputs_
         )
 
-    def _transformed_information(self, frames, a_inv):
-        """Summed precision (..., K, Dj, Dj) and information (..., K, Dj).
+    def _square_root(self, frames, inverse) -> np.ndarray:
+        """``[R, s]`` of every component's product, (..., K, Dj, Dj + 1).
 
-        Eq. 6.0.6-6.0.7 in information form (module notes); ``...`` is the
-        query axis of per-query frames, or nothing.
+        Eq. 6.0.5-6.0.7 as a least-squares problem: the product's exponent is
+        ``sum_j |U_kj^T (M_j g - mu_kj - c_j)|^2`` for the global variable ``g =
+        [y, x]`` (outputs first), with ``M_j`` mapping ``g`` to frame j's local
+        ``[x, A_j^{-1} y]`` and ``c_j = [0, A_j^{-1} b_j]``. With ``B = [U^T M,
+        U^T (mu + c)]`` stacked over the frames, ``B^T B = [[Lambda, xi], [xi^T,
+        rho]]`` holds the summed precision ``Lambda = sum_j M_j^T Lambda_kj M_j``
+        (eq. 6.0.6 inverted) and information ``xi = sum_j M_j^T Lambda_kj (mu_kj
+        + c_j)`` (eq. 6.0.7), and its Cholesky factor ``L`` gives ``[R, s]`` as the
+        first ``Dj`` rows of ``L^T``: ``Lambda = R^T R``, ``xi = R^T s``. The last
+        pivot does not enter ``R`` or ``s``; ``rho`` is doubled and raised by one so
+        that it stays positive when the frames agree exactly (one frame).
+        ``...`` is the query axis of per-query frames.
         """
-        q, d = self.n_features_in_, self.n_outputs_
+        q, d, p = self.n_features_in_, self.n_outputs_, self.n_frames_
+        dj = q + d
         lead = frames.shape[:-3]
-        p = self.n_frames_
-        m = np.zeros(lead + (1, p, q + d, q + d))
-        m[..., 0, :, :q, :q] = np.eye(q)
-        m[..., 0, :, q:, q:] = a_inv
-        c = np.einsum("...ij,...j->...i", a_inv, frames[..., :d, d])
-        lam = self.precisions_
-        # Lambda (mu + c) with c = [0, A^{-1} b]: only Lambda's output columns act.
-        info = self._info_ + np.einsum(
-            "...ij,...j->...i", lam[..., q:], c[..., None, :, :]
-        )
-        m_t = np.swapaxes(m, -1, -2)
-        lam_sum = (m_t @ lam @ m).sum(axis=-3)
-        info_sum = np.einsum("...ij,...j->...i", m_t, info).sum(axis=-2)
-        return _gauss.symmetrize(lam_sum), info_sum
+        design = np.zeros(lead + (p, dj, dj + 1))
+        design[..., :q, d:dj] = np.eye(q)
+        # [A^{-1}, -A^{-1} b] is the top of the inverse frame: the design's last
+        # column holds -c, hence the sign flip when adding the whitened means.
+        design[..., q:, :d] = inverse[..., :d, :d]
+        design[..., q:, dj] = inverse[..., :d, d]
+        stacked = self._white_ @ design.reshape(lead + (1, p * dj, dj + 1))
+        np.subtract(self._white_mean_, stacked[..., dj], out=stacked[..., dj])
+        gram = np.swapaxes(stacked, -1, -2) @ stacked
+        gram[..., dj, dj] = 2.0 * gram[..., dj, dj] + 1.0
+        try:
+            low = np.linalg.cholesky(gram)
+        except np.linalg.LinAlgError:
+            raise ValueError(
+                "the product of the transformed frame Gaussians is degenerate; "
+                "check the frames for extreme scales."
+            ) from None
+        return np.swapaxes(low, -1, -2)[..., :dj, :]
 
-    def _situation_terms(self, frames, a_inv) -> _gmr.GMRTerms:
-        lam, info = self._transformed_information(frames, a_inv)
-        with np.errstate(divide="ignore"):
-            log_w = np.log(self.weights_)
-        log_w = np.broadcast_to(log_w, lam.shape[:-2])
-        return _terms_from_information(log_w, lam, info, self.n_features_in_)
+    def _situation_terms(self, frames, inverse) -> _gmr.GMRTerms:
+        root = self._square_root(frames, inverse)
+        log_w = np.broadcast_to(self._log_weights_, root.shape[:-2])
+        return _terms_from_square_root(log_w, root, self.n_outputs_)
 
-    def _situation_mixture(self, frames, a_inv=None):
-        """Weights (K,), means (K, Dj) and covariances (K, Dj, Dj) of a situation."""
-        if a_inv is None:
-            frames, a_inv = self._check_frames(frames, None)
-        lam, info = self._transformed_information(frames, a_inv)
-        chol = _gauss.cholesky(lam, name="product precision")
-        inv_l = _gauss.inv_cholesky(chol)
-        cov = _gauss.symmetrize(np.swapaxes(inv_l, -1, -2) @ inv_l)
-        mean = np.einsum("...ij,...j->...i", cov, info)
-        return self.weights_, mean, cov
+    def _situation_mixture(self, frames):
+        """Weights (K,), means (K, Dj) and covariances (K, Dj, Dj) of a situation,
+        over ``[x, y]``."""
+        frames, inverse = self._check_frames(frames, None)
+        root = self._square_root(frames, inverse)
+        q, d = self.n_features_in_, self.n_outputs_
+        inv_r = np.linalg.inv(root[..., :, :-1])  # upper triangular
+        mean = np.einsum("...ij,...j->...i", inv_r, root[..., -1])
+        cov = inv_r @ np.swapaxes(inv_r, -1, -2)
+        order = np.r_[d : d + q, 0:d]  # back to [x, y]
+        cov = _gauss.symmetrize(cov[..., order[:, None], order])
+        return self.weights_, mean[..., order], cov
 
     # ---------------------------------------------------------- public API
     def to_gmm(self, frames=None) -> GMM:
@@ -523,15 +587,33 @@ class TPGMM(BaseMixture):
         cov : ndarray of shape (N, D, D)
             Only when ``return_cov`` is True.
         """
-        if not hasattr(self, "_info_"):
+        if not hasattr(self, "_white_"):
             check_is_fitted(self)
         self._require_outputs()
         X = fast_rows(self, X, self.n_features_in_)
+        n = X.shape[0]
         if frames is None and self.n_frames_ == 1:
-            terms = self._gmr_terms_
+            if n == 1:
+                mean, cov = _gmr.moments_row(self._gmr_row_terms_, X[0])
+            else:
+                mean, cov = _gmr.moments(self._gmr_terms_, X, return_cov)
+        elif n == 1:  # the online lane: one control tick
+            root = self._square_root(*self._check_frames(frames, 1))
+            rows = _row_terms_from_square_root(
+                self._log_weights_, root.reshape(root.shape[-3:]), self.n_outputs_
+            )
+            mean, cov = _gmr.moments_row(rows, X[0])
         else:
-            terms = self._situation_terms(*self._check_frames(frames, X.shape[0]))
-        mean, cov = _gmr.moments(terms, X, return_cov)
+            terms = self._situation_terms(*self._check_frames(frames, n))
+            mean, cov = _gmr.moments(terms, X, return_cov)
+        mean = mean.reshape(n, -1)
+        if return_cov:
+            cov = cov.reshape(n, self.n_outputs_, self.n_outputs_)
+        if not np.isfinite(mean).all():
+            raise ValueError(
+                "the prediction is not finite: the frames are too ill-conditioned "
+                "for the fitted model (extreme scale or shear in A)."
+            )
         if self._y_ndim == 1:
             mean = mean[:, 0]
         return (mean, cov) if return_cov else mean

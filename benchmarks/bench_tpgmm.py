@@ -1,0 +1,242 @@
+"""Speed of TP-GMM (fit, reproduction, online tick) and of DTW (issue 5).
+
+Run from the repository root::
+
+    python benchmarks/bench_tpgmm.py [--repeat R]
+
+Data: ``make_tp_demonstrations``, 10 demonstrations x 200 steps, 2 frames, 2-D
+outputs + time; K=5. Every comparison runs both sides in this one process,
+interleaved repeat by repeat, and prints medians, the min-max spread and the
+ratio of the medians next to the goal:
+
+1. ``TPGMM.fit`` (default ``init_params='time'``, ``tol=1e-3``) on the local
+   observations ``(2000, 2, 2)``, and ``GMM.fit`` on the same rows in global
+   coordinates ``[t, y]`` (2000 x 3), same K and init. Both are also given per EM
+   iteration (they do not need the same number of iterations). Goal: TPGMM fit
+   <= 5 ms (report: 1-4 s; PbDlib's Python and C++: 50-100 ms).
+2. Reproduction: ``predict(t, frames, return_cov=True)`` for 200 time steps with
+   constant frames (product of eq. 6.0.5-6.0.7, then GMR). Goal: <= 0.1 ms
+   (PbDlib: 0.2-1 ms). For reference, the same with per-query (moving) frames
+   ``(200, 2, 3, 3)``, and a per-step loop in the style of PbDlib (inverse
+   covariances, product and GMR for each step and component).
+3. One online control tick with moving frames: new frames ``(1, 2, 3, 3)`` for
+   one query -> product -> GMR mean and covariance -> ``LQRImpedance`` gains.
+   Goal: <= 60 us.
+4. DTW between two 200-step 2-D trajectories: ``dtw_path`` (row-wise min-plus
+   scan) against the scalar double loop over the same cost matrix; and
+   ``dtw_align`` of the 10 demonstrations onto the first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+
+import numpy as np
+from _timing import blas_line, interleaved, median, spread
+from scipy.spatial.distance import cdist
+
+from skpbd.alignment import dtw_align, dtw_path
+from skpbd.control import LQRImpedance
+from skpbd.datasets import make_tp_demonstrations
+from skpbd.frames import project
+from skpbd.mixture import GMM, TPGMM
+
+K = 5
+
+
+def _report(name, times, goal=None, scale=1e3, unit="ms"):
+    line = f"  {name:<44} {spread(times, scale, unit)}"
+    if goal is not None:
+        ok = median(times) * scale <= goal
+        line += f"   goal <= {goal:g} {unit}: {'met' if ok else 'NOT met'}"
+    print(line)
+
+
+def _ratio(name, slow, fast, goal=None):
+    ratio = median(slow) / median(fast)
+    line = f"  {name:<44} {ratio:.2f}x"
+    if goal is not None:
+        line += f"   goal >= {goal:g}x: {'met' if ratio >= goal else 'NOT met'}"
+    print(line)
+
+
+def bench_fit(data, local, repeat):
+    print("\n1. fit, 10 demos x 200 steps, 2 frames, 2-D + time, K=5")
+    tp = TPGMM(K, random_state=0).fit(data.X, local)
+    gmm = GMM(K, init_params="time", random_state=0).fit(data.X, data.y)
+    times = interleaved(
+        {
+            "tpgmm": lambda: TPGMM(K, random_state=0).fit(data.X, local),
+            "gmm": lambda: GMM(K, init_params="time", random_state=0).fit(
+                data.X, data.y
+            ),
+        },
+        repeat=repeat,
+        number=3,
+    )
+    _report(f"TPGMM.fit ({tp.n_iter_} EM iterations)", times["tpgmm"], goal=5.0)
+    _report(f"GMM.fit, same rows global ({gmm.n_iter_} iterations)", times["gmm"])
+    _ratio("TPGMM fit time / GMM fit time", times["gmm"], times["tpgmm"])
+    per_tp = [t / tp.n_iter_ for t in times["tpgmm"]]
+    per_gmm = [t / gmm.n_iter_ for t in times["gmm"]]
+    _report("TPGMM per EM iteration", per_tp, scale=1e6, unit="us")
+    _report("GMM per EM iteration", per_gmm, scale=1e6, unit="us")
+    print(
+        f"  TPGMM / GMM time per iteration: {median(per_tp) / median(per_gmm):.2f} "
+        "(2 frames: twice the data columns)"
+    )
+    return tp
+
+
+def _loop_reproduction(tp, t, frames):
+    """PbDlib-style reproduction: for each step and component, invert, multiply,
+    condition (the baseline; not used by skpbd)."""
+    d = tp.n_outputs_
+    a = [np.eye(3) for _ in range(2)]
+    b = [np.zeros(3) for _ in range(2)]
+    for j in range(2):
+        a[j][1:, 1:] = frames[j, :d, :d]
+        b[j][1:] = frames[j, :d, d]
+    means = np.empty((len(t), d))
+    covs = np.empty((len(t), d, d))
+    for n, tn in enumerate(t[:, 0]):
+        mus, sigmas, h = [], [], []
+        for i in range(K):
+            prec = np.zeros((3, 3))
+            info = np.zeros(3)
+            for j in range(2):
+                s = a[j] @ tp.covariances_[i, j] @ a[j].T
+                inv = np.linalg.inv(s)
+                prec += inv
+                info += inv @ (a[j] @ tp.means_[i, j] + b[j])
+            sigma = np.linalg.inv(prec)
+            mu = sigma @ info
+            h.append(
+                tp.weights_[i]
+                * np.exp(-0.5 * (tn - mu[0]) ** 2 / sigma[0, 0])
+                / np.sqrt(2 * np.pi * sigma[0, 0])
+            )
+            slope = sigma[1:, :1] / sigma[0, 0]
+            mus.append(mu[1:] + slope[:, 0] * (tn - mu[0]))
+            sigmas.append(sigma[1:, 1:] - slope @ sigma[:1, 1:])
+        h = np.array(h) / np.sum(h)
+        mus = np.array(mus)
+        means[n] = h @ mus
+        dev = mus - means[n]
+        covs[n] = np.einsum("k,kij->ij", h, np.array(sigmas)) + (dev.T * h) @ dev
+    return means, covs
+
+
+def bench_reproduction(tp, data, repeat):
+    print("\n2. reproduction, 200 steps, product + GMR mean and covariance")
+    t = data.X[:200]
+    frames = data.task.sample_frames(random_state=1)
+    moving = data.task.sample_frames(200, random_state=2)
+    ref_mean, ref_cov = _loop_reproduction(tp, t, frames)
+    mean, cov = tp.predict(t, frames, return_cov=True)
+    err = max(np.abs(mean - ref_mean).max(), np.abs(cov - ref_cov).max())
+    print(f"  max |skpbd - per-step loop| over means and covariances: {err:.1e}")
+    times = interleaved(
+        {
+            "const": lambda: tp.predict(t, frames, return_cov=True),
+            "moving": lambda: tp.predict(t, moving, return_cov=True),
+        },
+        repeat=repeat,
+        number=200,
+    )
+    loop = interleaved(
+        {"loop": lambda: _loop_reproduction(tp, t, frames)}, repeat=repeat, number=1
+    )["loop"]
+    _report("constant frames (2, 3, 3)", times["const"], 0.1)
+    _report("moving frames (200, 2, 3, 3)", times["moving"])
+    _report("per-step loop, PbDlib style (baseline)", loop)
+    _ratio("speed-up over the per-step loop", loop, times["const"])
+
+
+def bench_tick(tp, data, repeat):
+    print("\n3. online tick: new frames -> product -> GMR -> LQR gains")
+    t = data.X[:200]
+    lqr = LQRImpedance(control_cost=1e-2).fit(tp.transform(t[:5], data.situations[0]))
+    rng = np.random.default_rng(0)
+    queries = t[rng.integers(200, size=64)][:, None, :].copy()
+    frames = data.task.sample_frames(64, random_state=3)[:, None].copy()
+    state = {"n": 0}
+
+    def tick():
+        n = state["n"] = (state["n"] + 1) % 64
+        row = tp.transform(queries[n], frames[n])
+        return lqr.gains(row)
+
+    def predict_only():
+        n = state["n"] = (state["n"] + 1) % 64
+        return tp.predict(queries[n], frames[n], return_cov=True)
+
+    row = tp.transform(queries[0], frames[0])
+    times = interleaved(
+        {
+            "tick": tick,
+            "predict": predict_only,
+            "gains": lambda: lqr.gains(row),
+        },
+        repeat=repeat,
+        number=2000,
+    )
+    _report("one tick (transform + gains)", times["tick"], 60, 1e6, "us")
+    _report("  of which product + GMR (predict)", times["predict"], None, 1e6, "us")
+    _report("  of which LQRImpedance.gains", times["gains"], None, 1e6, "us")
+
+
+def _dtw_loop(x, y):
+    cost = cdist(x, y).tolist()
+    t1, t2 = len(x), len(y)
+    acc = [[np.inf] * (t2 + 1) for _ in range(t1 + 1)]
+    acc[0][0] = 0.0
+    for i in range(1, t1 + 1):
+        row, prev, c = acc[i], acc[i - 1], cost[i - 1]
+        for j in range(1, t2 + 1):
+            row[j] = c[j - 1] + min(prev[j - 1], prev[j], row[j - 1])
+    return acc[t1][t2]
+
+
+def bench_dtw(data, repeat):
+    print("\n4. DTW, 200 x 200 steps, 2-D")
+    x, y = data.demos[0], data.demos[1]
+    _, cost = dtw_path(x, y)
+    assert abs(cost - _dtw_loop(x, y)) <= 1e-9 * cost
+    times = interleaved(
+        {
+            "path": lambda: dtw_path(x, y),
+            "loop": lambda: _dtw_loop(x, y),
+            "band": lambda: dtw_path(x, y, band=20),
+        },
+        repeat=repeat,
+        number=5,
+    )
+    _report("dtw_path (row scan, with backtracking)", times["path"])
+    _report("dtw_path, band=20", times["band"])
+    _report("scalar double loop, cost only (baseline)", times["loop"])
+    _ratio("speed-up of dtw_path over the loop", times["loop"], times["path"])
+    align = interleaved(
+        {"align": lambda: dtw_align(data.demos)}, repeat=repeat, number=1
+    )["align"]
+    _report("dtw_align, 10 demonstrations", align)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--repeat", type=int, default=7)
+    args = parser.parse_args(argv)
+    print(blas_line())
+    data = make_tp_demonstrations(n_demos=10, n_steps=200, random_state=0)
+    local = project(data.y, data.frames)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        tp = bench_fit(data, local, args.repeat)
+    bench_reproduction(tp, data, args.repeat)
+    bench_tick(tp, data, args.repeat)
+    bench_dtw(data, args.repeat)
+
+
+if __name__ == "__main__":
+    main()
