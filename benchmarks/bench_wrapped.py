@@ -11,7 +11,9 @@ over interleaved repeats (see ``_timing.py``) and ratios to the loop:
    against a loop over the M offsets, each offset batched over samples and
    components through ``skpbd._gauss.log_pdf_from_inv_cholesky``; also against
    the straightforward broadcast of an (K, N, M, D) array of images, the
-   vectorization one writes first.
+   vectorization one writes first. Then the sample blocking of
+   ``wrapped_log_prob`` (blocks of ``_BLOCK_ELEMENTS`` elements of the
+   (K, rows, M) temporaries) against one block, for N = 100,000.
 2. M-step, eq. 2.3.6-2.3.8: ``m_step`` (responsibility sums and matrix
    products, no array of images) against a loop over the offsets that
    accumulates the weighted moments of each offset's images.
@@ -32,7 +34,7 @@ from _timing import blas_line, interleaved, median, spread
 from sklearn.exceptions import ConvergenceWarning
 
 from skpbd import _gauss
-from skpbd.mixture import GMM, WrappedGMM
+from skpbd.mixture import GMM, WrappedGMM, _wrapped
 from skpbd.mixture._wrapped import (
     lattice,
     m_step,
@@ -142,6 +144,31 @@ def bench_e_step(repeat: int) -> None:
             )
 
 
+def bench_blocking(repeat: int) -> None:
+    n = 100_000
+    print(f"\n   blocking, N={n}, M=9: blocks of {_wrapped._BLOCK_ELEMENTS} elements")
+    data, w, mu, inv_chol, log_det, offsets, _ = make_problem(n, 1)
+    args = (data, w, mu, inv_chol, log_det, PERIOD, offsets)
+    default = _wrapped._BLOCK_ELEMENTS
+
+    def one_block():
+        _wrapped._BLOCK_ELEMENTS = 2**62
+        try:
+            return wrapped_log_prob(*args)
+        finally:
+            _wrapped._BLOCK_ELEMENTS = default
+
+    np.testing.assert_array_equal(one_block(), wrapped_log_prob(*args))
+    t = interleaved(
+        {"one": one_block, "blocks": lambda: wrapped_log_prob(*args)}, repeat=repeat
+    )
+    ratio = median(t["one"]) / median(t["blocks"])
+    print(
+        f"   one block {spread(t['one'])}, blocks {spread(t['blocks'])}, "
+        f"one/blocks {ratio:.2f}"
+    )
+
+
 def bench_m_step(repeat: int) -> None:
     print("\n2. M-step, eq. 2.3.6-2.3.8 (D=3, 2 periodic, K=5)")
     print(f"{'N':>6} {'M':>3}  {'loop over M':>24}  {'skpbd':>24}  loop/skpbd")
@@ -228,6 +255,7 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     print(blas_line())
     bench_e_step(args.repeat)
+    bench_blocking(args.repeat)
     bench_m_step(args.repeat)
     bench_context(args.repeat)
 

@@ -61,6 +61,8 @@ _EPS_NK = 10.0 * np.finfo(float).eps
 # Largest lattice accepted: (2 n_tiles + 1) ** n_periodic grows geometrically, and
 # every E-step holds an (N, M, K) array.
 MAX_OFFSETS = 10_000
+# Elements of one (K, rows, M) block of the E-step (1 MiB of float64).
+_BLOCK_ELEMENTS = 2**17
 
 
 def check_period(period, n_features: int) -> np.ndarray:
@@ -289,15 +291,22 @@ def wrapped_log_prob(
     -------
     ndarray of shape (N, M, K)
     """
-    d = means.shape[1]
+    (k, d), n, m = means.shape, data.shape[0], offsets.shape[0]
     inv_t = np.swapaxes(inv_chol, -1, -2)
-    maha = _lattice_maha(_nearest(data, means, period) @ inv_t, offsets @ inv_t)
+    white_offsets = offsets @ inv_t
     with np.errstate(divide="ignore"):
         log_w = np.log(weights)
-    const = log_w - 0.5 * (log_det + d * _gauss.LOG_2PI)  # eq. 2.0.3
-    maha *= -0.5
-    maha += const[:, None, None]
-    return np.transpose(maha, (1, 2, 0))
+    const = (log_w - 0.5 * (log_det + d * _gauss.LOG_2PI))[:, None, None]  # eq. 2.0.3
+    out = np.empty((n, m, k))
+    # Blocks of samples keep the (K, rows, M) temporaries in cache: for N = 1e5
+    # one block is ~6x slower than blocks of ~3000 rows (bench_wrapped.py).
+    rows = max(1, _BLOCK_ELEMENTS // (k * m))
+    for start in range(0, n, rows):
+        block = slice(start, start + rows)
+        white = _nearest(data[block], means, period) @ inv_t
+        maha = _lattice_maha(white, white_offsets)
+        out[block] = np.transpose(const - 0.5 * maha, (1, 2, 0))
+    return out
 
 
 def m_step(
