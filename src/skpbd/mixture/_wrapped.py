@@ -9,7 +9,7 @@ Numerical choices, each a deliberate departure from the letter of the report:
 
 * **The lattice is centred on the nearest image.** Before the offsets
   ``v_m`` are applied, the difference ``xi - mu_k`` of every periodic coordinate is
-  wrapped into ``[-r/2, r/2)``. With ``u`` tiles the sum then covers the ``2u + 1``
+  wrapped into ``[-r/2, r/2]``. With ``u`` tiles the sum then covers the ``2u + 1``
   images closest to the component mean, so the truncated density is an exact
   function on the torus (invariant to rotating data and means together) and the
   first neglected image is at least ``(u + 1/2) r`` away. Offsetting the raw data
@@ -22,10 +22,13 @@ Numerical choices, each a deliberate departure from the letter of the report:
 * **The M-step (eq. 2.3.7-2.3.8) uses per-component images**
   ``mu_k + wrap(xi - mu_k) - v_m`` built around the current means; the updated
   means are then wrapped back into one period, which leaves the density unchanged
-  because it is periodic in ``mu_k``.
+  because it is periodic in ``mu_k``. As the window of images is re-centred at
+  every E-step, this is EM for the untruncated wrapped model up to the neglected
+  images (the tests check that the log-likelihood never decreases).
 
-The functions here are the model's batched kernels; the lattice is one axis of
-every array, never a Python loop.
+The functions here are the model's batched kernels: the lattice is one axis of
+every array, never a Python loop (the E-step only walks over blocks of samples,
+to keep its temporaries in cache).
 """
 
 from __future__ import annotations
@@ -650,7 +653,8 @@ class WrappedGMM(GMM):
         ``(2 n_tiles + 1) ** n_periodic`` offsets. The nearest image is always
         used, so ``n_tiles=0`` is still periodic (the "nearest image"
         approximation); 1 or 2 suffice when the component standard deviations are
-        below about a quarter of the period.
+        below about a quarter of the period. At most ``MAX_OFFSETS`` (10,000)
+        offsets are accepted.
     covariance_type, reg_covar, eigenvalue_floor, max_iter, tol, n_init, \
 init_params, init_column, weights_init, means_init, precisions_init, \
 random_state, warm_start, verbose, verbose_interval
