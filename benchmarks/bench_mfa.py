@@ -16,7 +16,10 @@ repeats (interleaved, see ``_timing.py``) and ratios to the skpbd full GMM:
    determinant-lemma form against the dense Cholesky log-density on the
    reconstructed covariances (``O(N K D d)`` against ``O(N K D^2 + K D^3)``).
 
-Run from the repository root: ``python benchmarks/bench_mfa.py [--repeat R]``.
+Run from the repository root:
+``python benchmarks/bench_mfa.py [--repeat R] [--blas-threads T]``. On a loaded
+2-core machine the multi-threaded dense BLAS calls swing by 10x or more from
+run to run; ``--blas-threads 1`` gives stable figures for both sides.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import numpy as np
 from _timing import blas_line, interleaved, median, spread
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
+from threadpoolctl import threadpool_limits
 
 from skpbd import _gauss
 from skpbd.mixture import GMM, MFA, _lowrank
@@ -149,7 +153,15 @@ def bench_e_step(repeat: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument(
+        "--blas-threads",
+        type=int,
+        default=None,
+        help="limit the BLAS threads (1 gives stable figures on a loaded machine)",
+    )
     args = parser.parse_args()
+    if args.blas_threads is not None:
+        threadpool_limits(limits=args.blas_threads, user_api="blas")
     train, test, true_score = make_data()
     print(blas_line())
     print(
