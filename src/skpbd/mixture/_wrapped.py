@@ -39,7 +39,7 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr
-from .._validation import check_array_finite, check_int, fast_rows
+from .._validation import check_int, fast_rows
 from ._em import ConditionalMixture
 from ._gmm import GMM
 
@@ -963,24 +963,3 @@ n_outputs_
         mean, cov = gmr_moments(terms, X_in, return_cov=True)
         covs = np.repeat(terms.gmr.cond_cov, terms.offsets_in.shape[0], axis=0)
         return ConditionalMixture(weights, means, covs, mean, cov)
-
-    def _condition_args(self, X_in, in_features, out_features):
-        """Resolved column indices and validated queries for :meth:`condition`."""
-        in_idx = self._resolve_columns(in_features, "in_features")
-        if out_features is None:
-            out_idx = np.setdiff1d(np.arange(self._n_joint), in_idx)
-        else:
-            out_idx = self._resolve_columns(out_features, "out_features")
-        if np.intersect1d(in_idx, out_idx).size or out_idx.size == 0:
-            raise ValueError(
-                "in_features and out_features must be disjoint and out_features "
-                "must not be empty."
-            )
-        X_in = check_array_finite(X_in, "X_in")
-        if X_in.ndim == 1 and len(in_idx) == 1:
-            X_in = X_in[:, None]
-        if X_in.ndim != 2 or X_in.shape[1] != len(in_idx):
-            raise ValueError(
-                f"X_in must have shape (N, {len(in_idx)}); got {X_in.shape}."
-            )
-        return in_idx, out_idx, X_in
