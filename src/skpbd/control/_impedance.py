@@ -236,10 +236,13 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
             Column names from :meth:`get_feature_names_out`.
         """
         kp, kv, ff = self.gains(X)
-        cols = [kp.reshape(len(kp), -1), kv.reshape(len(kv), -1)]
+        n, dd = len(kp), self.n_dims_**2
+        out = np.empty((n, 2 * dd + (0 if ff is None else self.n_dims_)))
+        out[:, :dd] = kp.reshape(n, dd)
+        out[:, dd : 2 * dd] = kv.reshape(n, dd)
         if ff is not None:
-            cols.append(ff)
-        return np.hstack(cols)
+            out[:, 2 * dd :] = ff
+        return out
 
     def get_feature_names_out(self, input_features=None) -> np.ndarray:
         """``stiffness_i_j``, ``damping_i_j`` (and ``feedforward_i``) names.
@@ -353,10 +356,10 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
         q = self._state_costs(cov)
         kp = np.empty((len(cov), d, d))
         kv = np.empty((len(cov), d, d))
-        rhs_op = linalg.cho_factor(self._r_matrix)
+        r_factor = linalg.cho_factor(self._r_matrix)
         for t in range(len(cov)):
             p = solve_continuous_are(a, b, q[t], self._r_matrix)
-            k = linalg.cho_solve(rhs_op, b.T @ p)  # K = R^{-1} B^T P
+            k = linalg.cho_solve(r_factor, b.T @ p)  # K = R^{-1} B^T P
             kp[t], kv[t] = k[:, :d], k[:, d:]
         return kp, kv
 
