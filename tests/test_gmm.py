@@ -174,6 +174,16 @@ def test_warm_start_continues_the_same_path():
     np.testing.assert_allclose(warm.covariances_, long.covariances_, rtol=1e-11)
 
 
+def test_warm_start_refuses_a_changed_shape():
+    X = blobs(seed=3)
+    gmm = GMM(2, warm_start=True, random_state=0).fit(X)
+    gmm.set_params(n_components=3)
+    with pytest.raises(ValueError, match="warm_start=True resumes"):
+        gmm.fit(X)
+    with pytest.raises(ValueError, match="warm_start=True resumes"):
+        GMM(2, warm_start=True, random_state=0).fit(X).fit(X[:, :2])
+
+
 def test_convergence_warning_and_verbose(capsys):
     X = blobs()
     with pytest.warns(ConvergenceWarning, match="did not converge"):

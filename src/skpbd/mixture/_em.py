@@ -229,6 +229,12 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         self._check_model_params(Z)
         data = self._em_data(Z)
         resume = self.warm_start and hasattr(self, "converged_")
+        if resume and self.means_.shape != (self.n_components, self._n_joint):
+            raise ValueError(
+                "warm_start=True resumes the previous fit, whose means have shape "
+                f"{self.means_.shape}; n_components and the data width now ask for "
+                f"{(self.n_components, self._n_joint)}. Set warm_start=False."
+            )
         n_init = 1 if resume else self.n_init
         rng = check_random_state(self.random_state)
 
@@ -288,6 +294,23 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
             )
             self._gmr_row_terms_ = _gmr.row_terms(self._gmr_terms_)
 
+    # GMR of the fitted split (inputs X, outputs y). A model whose regression
+    # differs (wrapped outputs, say) overrides these three on validated X.
+    def _regress(self, X, return_cov: bool):
+        """GMR moments (eq. 3.0.8, 3.0.14) for validated queries (N, n_in)."""
+        if X.shape[0] == 1:
+            mean, cov = _gmr.moments_row(self._gmr_row_terms_, X[0])
+            return mean[None], cov[None]
+        return _gmr.moments(self._gmr_terms_, X, return_cov)
+
+    def _input_posterior(self, X) -> np.ndarray:
+        """GMR input weights ``h_i(x)`` (eq. 3.0.5), (N, K)."""
+        return np.exp(_gmr.log_input_weights(self._gmr_terms_, X)[0])
+
+    def _input_log_marginal(self, X) -> np.ndarray:
+        """``log p(x)`` under the inputs' marginal mixture, (N,)."""
+        return _gmr.log_input_weights(self._gmr_terms_, X)[1]
+
     def _gmr_terms(self, in_idx, out_idx) -> _gmr.GMRTerms:
         return _gmr.precompute(
             self.weights_, self.means_, self.covariances_, in_idx, out_idx
@@ -325,7 +348,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         if not self.n_outputs_:
             Z = X
         elif y is None:
-            return _gmr.log_input_weights(self._gmr_terms_, X)[1]
+            return self._input_log_marginal(X)
         else:
             Z = self._joint_rows(X, y)
         return _logsumexp_rows(self._weighted_log_prob(self._em_data(Z)))
@@ -413,11 +436,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
             check_is_fitted(self)
             self._require_outputs()
         X = fast_rows(self, X, self.n_features_in_)
-        if X.shape[0] == 1:
-            mean, cov = _gmr.moments_row(self._gmr_row_terms_, X[0])
-            mean, cov = mean[None], cov[None]
-        else:
-            mean, cov = _gmr.moments(self._gmr_terms_, X, return_cov)
+        mean, cov = self._regress(X, return_cov)
         if self._y_ndim == 1:
             mean = mean[:, 0]
         return (mean, cov) if return_cov else mean
@@ -439,8 +458,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         """
         check_is_fitted(self)
         if self.n_outputs_:
-            X = fast_rows(self, X, self.n_features_in_)
-            return np.exp(_gmr.log_input_weights(self._gmr_terms_, X)[0])
+            return self._input_posterior(fast_rows(self, X, self.n_features_in_))
         X = validate_data(self, X, reset=False, dtype=np.float64)
         _, resp = self._e_step(self._em_data(X))
         return resp.reshape(resp.shape[0], -1, resp.shape[-1]).sum(axis=1)

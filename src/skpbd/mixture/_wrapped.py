@@ -36,10 +36,10 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from .. import _gauss, _gmr
-from .._validation import check_int, fast_rows
+from .._validation import check_int
 from ._em import ConditionalMixture
 from ._gmm import GMM
 
@@ -834,23 +834,10 @@ n_outputs_
             self.lattice_,
         )
 
-    def score_samples(self, X, y=None) -> np.ndarray:
-        """Log-likelihood of each sample under the wrapped mixture (eq. 2.3.3).
-
-        Parameters
-        ----------
-        X : array-like of shape (N, n_features)
-        y : array-like of shape (N,) or (N, n_outputs), default=None
-            For a model fitted with outputs: with ``y``, the joint
-            ``log P([x, y])``; without it, the wrapped marginal ``log P(x)``.
-
-        Returns
-        -------
-        ndarray of shape (N,)
-        """
-        if y is not None or getattr(self, "_wrapped_terms_", None) is None:
-            return super().score_samples(X, y)
-        X = validate_data(self, X, reset=False, dtype=np.float64)
+    def _input_log_marginal(self, X) -> np.ndarray:
+        """The wrapped marginal ``log P(x)`` of the inputs (eq. 2.3.3)."""
+        if self._wrapped_terms_ is None:
+            return super()._input_log_marginal(X)
         return gmr_log_marginal(self._wrapped_terms_, X)
 
     # ------------------------------------------------------------ generating
@@ -890,50 +877,24 @@ n_outputs_
             out_idx,
         )
 
-    def predict(self, X, return_cov: bool = False):
-        """Wrapped GMR: conditional mean of ``y`` given ``X`` (eq. 3.2.1).
+    def _regress(self, X, return_cov: bool):
+        """Wrapped GMR (eq. 3.2.1) for validated queries.
 
         Periodic outputs are returned inside one period, averaged on the circle;
         the covariance is then that of the unwrapped displacement from the
         returned mean (see :func:`gmr_moments`).
-
-        Parameters
-        ----------
-        X : array-like of shape (N, n_features)
-        return_cov : bool, default=False
-
-        Returns
-        -------
-        mean : ndarray of shape (N,) or (N, n_outputs)
-        cov : ndarray of shape (N, n_outputs, n_outputs)
-            Only when ``return_cov`` is True.
         """
-        if getattr(self, "_wrapped_terms_", None) is None:
-            return super().predict(X, return_cov)
-        X = fast_rows(self, X, self.n_features_in_)
+        if self._wrapped_terms_ is None:
+            return super()._regress(X, return_cov)
         if X.shape[0] == 1:
             mean, cov = gmr_moments_row(self._wrapped_terms_, X[0])
-            mean, cov = mean[None], cov[None]
-        else:
-            mean, cov = gmr_moments(self._wrapped_terms_, X, return_cov)
-        if self._y_ndim == 1:
-            mean = mean[:, 0]
-        return (mean, cov) if return_cov else mean
+            return mean[None], cov[None]
+        return gmr_moments(self._wrapped_terms_, X, return_cov)
 
-    def predict_proba(self, X) -> np.ndarray:
-        """Posterior probability of each component, summed over the lattice.
-
-        Parameters
-        ----------
-        X : array-like of shape (N, n_features)
-
-        Returns
-        -------
-        ndarray of shape (N, K)
-        """
-        if getattr(self, "_wrapped_terms_", None) is None:
-            return super().predict_proba(X)
-        X = fast_rows(self, X, self.n_features_in_)
+    def _input_posterior(self, X) -> np.ndarray:
+        """Posterior of each component given x, summed over the lattice."""
+        if self._wrapped_terms_ is None:
+            return super()._input_posterior(X)
         h, _ = gmr_conditional(self._wrapped_terms_, X)
         return h.reshape(len(X), self.n_components, -1).sum(axis=2)
 
