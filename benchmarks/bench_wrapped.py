@@ -6,7 +6,7 @@ M = 9 (``n_tiles=1``) and M = 25 (``n_tiles=2``) offsets. Printed, with medians
 over interleaved repeats (see ``_timing.py``) and ratios to the loop:
 
 1. E-step, the (N, M, K) weighted log-likelihoods of eq. 2.3.3-2.3.5:
-   ``skpbd.mixture._wrapped.wrapped_log_prob`` (one whitening of the
+   ``skpbd.mixture._wrapped_density.wrapped_log_prob`` (one whitening of the
    nearest-image deviations, the lattice in one matrix product per component)
    against a loop over the M offsets, each offset batched over samples and
    components through ``skpbd._gauss.log_pdf_from_inv_cholesky``; also against
@@ -34,8 +34,9 @@ from _timing import blas_line, interleaved, median, spread
 from sklearn.exceptions import ConvergenceWarning
 
 from skpbd import _gauss
-from skpbd.mixture import GMM, WrappedGMM, _wrapped
-from skpbd.mixture._wrapped import (
+from skpbd.mixture import GMM, WrappedGMM
+from skpbd.mixture import _wrapped_density as _wrapped
+from skpbd.mixture._wrapped_density import (
     lattice,
     m_step,
     wrap,

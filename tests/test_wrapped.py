@@ -18,17 +18,16 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from skpbd.mixture import GMM, WrappedGMM
-from skpbd.mixture._wrapped import (
+from skpbd.mixture._wrapped_density import (
     MAX_OFFSETS,
     check_period,
-    gmr_moments,
-    gmr_terms,
     lattice,
     m_step,
     wrap,
     wrap_signed,
     wrapped_log_prob,
 )
+from skpbd.mixture._wrapped_gmr import gmr_moments, gmr_terms
 
 TWO_PI = 2.0 * np.pi
 

@@ -1,0 +1,368 @@
+"""Wrapped Gaussian mixture model for periodic variables (report §2.3 and §3.2).
+
+A periodic coordinate (a phase, a joint angle) lives on a circle of length ``r``.
+The wrapped normal replicates a Gaussian on the lattice of period offsets
+(eq. 2.3.1-2.3.2) and sums the copies (eq. 2.3.4); a wrapped GMM mixes such
+densities (eq. 2.3.3).
+
+Numerical choices, each a deliberate departure from the letter of the report:
+
+* **The lattice is centred on the nearest image.** Before the offsets
+  ``v_m`` are applied, the difference ``xi - mu_k`` of every periodic coordinate is
+  wrapped into ``[-r/2, r/2]``. With ``u`` tiles the sum then covers the ``2u + 1``
+  images closest to the component mean, so the truncated density is an exact
+  function on the torus (invariant to rotating data and means together) and the
+  first neglected image is at least ``(u + 1/2) r`` away. Offsetting the raw data
+  as printed (``xi - v_m`` with ``xi`` in ``[0, r)``) leaves images at distance
+  ``r`` out when ``u = 1`` and is only approximately periodic.
+* **Responsibilities normalize over offsets and components together**
+  (DESIGN.md erratum on eq. 2.3.5 and on the weights of eq. 3.2.1): as printed, the
+  sum runs over ``k`` only, so each point would carry ``M`` units of
+  responsibility and the priors of eq. 2.3.6 would sum to ``M``.
+* **The M-step (eq. 2.3.7-2.3.8) uses per-component images**
+  ``mu_k + wrap(xi - mu_k) - v_m`` built around the current means; the updated
+  means are then wrapped back into one period, which leaves the density unchanged
+  because it is periodic in ``mu_k``. As the window of images is re-centred at
+  every E-step, this is EM for the untruncated wrapped model up to the neglected
+  images (the tests check that the log-likelihood never decreases).
+
+The functions here are the model's batched kernels: the lattice is one axis of
+every array, never a Python loop (the E-step only walks over blocks of samples,
+to keep its temporaries in cache).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import _gauss
+
+_EPS_NK = 10.0 * np.finfo(float).eps
+# Largest lattice accepted: (2 n_tiles + 1) ** n_periodic grows geometrically, and
+# every E-step holds an (N, M, K) array.
+MAX_OFFSETS = 10_000
+# Elements of one (K, rows, M) block of the E-step (1 MiB of float64).
+_BLOCK_ELEMENTS = 2**17
+
+
+def check_period(period, n_features: int) -> np.ndarray:
+    """Validate the ``period`` parameter and expand it to one entry per feature.
+
+    Parameters
+    ----------
+    period : None, float or array-like of shape (n_features,)
+        ``None`` or ``0`` marks a feature as not periodic. A scalar applies to
+        every feature; a sequence gives one period per column of ``[X, y]`` and
+        may contain ``None``.
+    n_features : int
+        Number of columns of the joint data ``[X, y]``.
+
+    Returns
+    -------
+    ndarray of shape (n_features,)
+        Periods, ``0.0`` for non-periodic features.
+
+    Raises
+    ------
+    ValueError
+        If a period is negative, not finite, or the sequence has the wrong length.
+    """
+    if period is None:
+        return np.zeros(n_features)
+    if np.ndim(period) == 0:
+        values = np.full(n_features, period, dtype=object)
+    else:
+        values = np.asarray(list(period), dtype=object)
+        if values.ndim != 1 or values.shape[0] != n_features:
+            raise ValueError(
+                f"period must be None, a scalar or a sequence of length "
+                f"{n_features} (one entry per column of [X, y]); got "
+                f"{np.shape(period)}."
+            )
+    try:
+        out = np.array([0.0 if v is None else float(v) for v in values])
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"period entries must be None or non-negative numbers; got {period!r}."
+        ) from None
+    if not np.isfinite(out).all() or (out < 0).any():
+        raise ValueError(
+            f"period entries must be None, 0 or positive finite numbers; got "
+            f"{period!r}."
+        )
+    return out
+
+
+def lattice(period: np.ndarray, n_tiles: int) -> np.ndarray:
+    """Offsets ``v_m`` of the tiling, eq. 2.3.1-2.3.2.
+
+    Parameters
+    ----------
+    period : ndarray of shape (D,)
+        ``0`` for non-periodic features.
+    n_tiles : int
+        ``u_j``: number of neighbouring periods on each side, for every periodic
+        feature.
+
+    Returns
+    -------
+    ndarray of shape (M, D)
+        ``M = (2 n_tiles + 1) ** n_periodic`` offsets; rows are zero on the
+        non-periodic features, and the zero offset comes first.
+    """
+    steps = np.arange(-n_tiles, n_tiles + 1, dtype=float)
+    # Zero first: with n_tiles = 0 or no periodic feature the lattice is [0].
+    steps = steps[np.argsort(np.abs(steps), kind="stable")]
+    axes = [steps * r if r > 0 else np.zeros(1) for r in period]
+    grid = np.meshgrid(*axes, indexing="ij")
+    return np.stack([g.ravel() for g in grid], axis=-1)
+
+
+def wrap(values: np.ndarray, period: np.ndarray) -> np.ndarray:
+    """Map the periodic columns into ``[0, r)``; other columns are unchanged.
+
+    Parameters
+    ----------
+    values : ndarray of shape (..., D)
+    period : ndarray of shape (D,)
+
+    Returns
+    -------
+    ndarray of shape (..., D)
+    """
+    values = np.asarray(values, dtype=float)
+    periodic = period > 0
+    if not periodic.any():
+        return values
+    out = values.copy()
+    r = period[periodic]
+    w = np.mod(values[..., periodic], r)
+    # np.mod rounds tiny negative numbers up to exactly r.
+    out[..., periodic] = np.where(w >= r, w - r, w)
+    return out
+
+
+def wrap_signed(diff: np.ndarray, period: np.ndarray) -> np.ndarray:
+    """Map the periodic columns of a difference into ``[-r/2, r/2]``.
+
+    Parameters
+    ----------
+    diff : ndarray of shape (..., D)
+    period : ndarray of shape (D,)
+
+    Returns
+    -------
+    ndarray of shape (..., D)
+        The nearest-image difference; non-periodic columns are unchanged.
+    """
+    if not (period > 0).any():
+        return diff
+    # Whole-array arithmetic (no column gather): the inverse period is 0 on
+    # non-periodic columns, which then lose exactly 0 * 0.
+    return diff - period * np.rint(diff * _inverse(period))
+
+
+def _inverse(period: np.ndarray) -> np.ndarray:
+    """``1 / r`` on periodic columns, 0 elsewhere."""
+    return np.divide(1.0, period, out=np.zeros_like(period), where=period > 0)
+
+
+def circular_mean(
+    values: np.ndarray, weights: np.ndarray, period: np.ndarray, axis: int
+) -> np.ndarray:
+    """Weighted mean that respects the wrap on periodic columns.
+
+    Periodic columns: the direction of the weighted resultant vector,
+    ``atan2(sum w sin theta, sum w cos theta)`` with ``theta = 2 pi x / r``, refined
+    by one weighted mean of the nearest-image deviations around it (so that the
+    deviations of the values average to zero in the local chart, as the moment
+    matching of GMR needs). Other columns: the weighted arithmetic mean.
+
+    Parameters
+    ----------
+    values : ndarray of shape (..., D)
+    weights : ndarray broadcastable to ``values[..., 0]``
+        Non-negative, summing to one along ``axis``.
+    period : ndarray of shape (D,)
+    axis : int
+        Axis of ``values`` (not counting the last) averaged over.
+
+    Returns
+    -------
+    ndarray
+        ``values`` without ``axis``; periodic columns in ``[0, r)``.
+    """
+    w = weights[..., None]
+    mean = (w * values).sum(axis=axis)
+    periodic = period > 0
+    if not periodic.any():
+        return mean
+    r = period[periodic]
+    theta = (2.0 * np.pi / r) * values[..., periodic]
+    sin = (w * np.sin(theta)).sum(axis=axis)
+    cos = (w * np.cos(theta)).sum(axis=axis)
+    ref = np.arctan2(sin, cos) * (r / (2.0 * np.pi))
+    dev = values[..., periodic] - np.expand_dims(ref, axis)
+    dev = dev - r * np.round(dev / r)
+    mean[..., periodic] = ref + (w * dev).sum(axis=axis)
+    return wrap(mean, period)
+
+
+def _nearest(data: np.ndarray, ref: np.ndarray, period: np.ndarray) -> np.ndarray:
+    """Nearest-image differences ``wrap(xi_n - ref_k)``, shape (K, N, D)."""
+    return wrap_signed(data[None, :, :] - ref[:, None, :], period)
+
+
+def _lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Mahalanobis distances of every lattice image, ``|L_k^{-1}(d_nk - v_m)|^2``.
+
+    Expanded as ``|a|^2 - 2 a.b + |b|^2`` with the whitened deviations
+    ``a = L^{-1} d`` and offsets ``b = L^{-1} v``: one ``(N, D) x (D, M)`` product
+    per component instead of an ``(N, M, D)`` array of images (faster by the
+    ratios in ``benchmarks/bench_wrapped.py``). The offset ``v = 0`` is exactly
+    zero, so the nearest image, which dominates every sum, is computed without
+    cancellation.
+
+    Parameters
+    ----------
+    a : ndarray of shape (K, N, D)
+    b : ndarray of shape (K, M, D)
+
+    Returns
+    -------
+    ndarray of shape (K, N, M)
+    """
+    maha = a @ np.swapaxes(b, -1, -2)  # (K, N, M)
+    maha *= -2.0
+    maha += np.einsum("knd,knd->kn", a, a)[:, :, None]
+    maha += np.einsum("kmd,kmd->km", b, b)[:, None, :]
+    return np.maximum(maha, 0.0, out=maha)
+
+
+def wrapped_log_prob(
+    data: np.ndarray,
+    weights: np.ndarray,
+    means: np.ndarray,
+    inv_chol: np.ndarray,
+    log_det: np.ndarray,
+    period: np.ndarray,
+    offsets: np.ndarray,
+) -> np.ndarray:
+    """``log pi_k + log N(xi_n - v_m | mu_k, Sigma_k)`` on the whole lattice.
+
+    The summands of eq. 2.3.3-2.3.4 in the log domain (with the lattice centred on
+    the nearest image of each mean); a log-sum-exp over the last two axes gives
+    ``log P(xi_n)``, and normalizing over them gives the responsibilities of the
+    E-step (eq. 2.3.5, normalized over ``m`` and ``k`` together).
+
+    Parameters
+    ----------
+    data : ndarray of shape (N, D)
+    weights : ndarray of shape (K,)
+    means : ndarray of shape (K, D)
+    inv_chol : ndarray of shape (K, D, D)
+        ``L_k^{-1}`` with ``Sigma_k = L_k L_k^T``.
+    log_det : ndarray of shape (K,)
+        ``log |Sigma_k|``.
+    period : ndarray of shape (D,)
+    offsets : ndarray of shape (M, D)
+
+    Returns
+    -------
+    ndarray of shape (N, M, K)
+    """
+    (k, d), n, m = means.shape, data.shape[0], offsets.shape[0]
+    inv_t = np.swapaxes(inv_chol, -1, -2)
+    white_offsets = offsets @ inv_t
+    with np.errstate(divide="ignore"):
+        log_w = np.log(weights)
+    const = (log_w - 0.5 * (log_det + d * _gauss.LOG_2PI))[:, None, None]  # eq. 2.0.3
+    out = np.empty((n, m, k))
+    # Blocks of samples keep the (K, rows, M) temporaries in cache: for N = 1e5
+    # one block is ~6x slower than blocks of ~3000 rows (bench_wrapped.py).
+    rows = max(1, _BLOCK_ELEMENTS // (k * m))
+    for start in range(0, n, rows):
+        block = slice(start, start + rows)
+        white = _nearest(data[block], means, period) @ inv_t
+        maha = _lattice_maha(white, white_offsets)
+        out[block] = np.transpose(const - 0.5 * maha, (1, 2, 0))
+    return out
+
+
+def m_step(
+    data: np.ndarray,
+    resp: np.ndarray,
+    ref: np.ndarray,
+    period: np.ndarray,
+    offsets: np.ndarray,
+    reg_covar: float,
+    covariance_type: str = "full",
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """M-step of the wrapped GMM, eq. 2.3.6-2.3.8.
+
+    The images ``x_nmk = ref_k + d_nk - v_m``, ``d_nk = wrap(xi_n - ref_k)``, are
+    the points the E-step weighted (``ref`` = the means of that E-step). With
+    ``rho_nk = sum_m h_nmk`` and ``c_mk = sum_n h_nmk``, eq. 2.3.7 is
+    ``mu_k = ref_k + (sum_n rho_nk d_nk - sum_m c_mk v_m) / N_k`` and, with
+    ``e_nk = d_nk - (mu_k - ref_k)``, eq. 2.3.8 is
+    ``(sum_n rho e e^T - C - C^T + sum_m c v v^T) / N_k`` where
+    ``C = sum_nm h e v^T``: matrix products of the responsibilities, no array of
+    images.
+
+    Parameters
+    ----------
+    data : ndarray of shape (N, D)
+    resp : ndarray of shape (N, M, K)
+        Responsibilities normalized over ``(m, k)`` for every ``n``.
+    ref : ndarray of shape (K, D)
+        Centres around which the images were taken (ignored on non-periodic
+        columns).
+    period : ndarray of shape (D,)
+    offsets : ndarray of shape (M, D)
+    reg_covar : float
+        Tikhonov term (eq. 2.1.2) added to the covariances computed here.
+    covariance_type : {"full", "diag", "tied", "spherical"}, default="full"
+
+    Returns
+    -------
+    weights : ndarray of shape (K,)
+    means : ndarray of shape (K, D)
+        Periodic columns wrapped into one period.
+    covariances : ndarray of shape (K, D, D)
+        Full matrices whatever ``covariance_type``.
+    """
+    # Non-periodic columns are taken around 0, so that d is the raw data there.
+    centre = np.where(period > 0, ref, 0.0)
+    diff = _nearest(data, centre, period)  # (K, N, D)
+    r = np.moveaxis(resp, -1, 0)  # (K, N, M)
+    rho = r.sum(axis=2)  # (K, N)
+    c = r.sum(axis=1)  # (K, M)
+    nk = rho.sum(axis=1) + _EPS_NK
+    shift = (np.einsum("kn,knd->kd", rho, diff) - c @ offsets) / nk[:, None]
+    e = diff - shift[:, None, :]  # eq. 2.3.7: mu_k = centre_k + shift_k
+    et = np.swapaxes(e, 1, 2)
+    cross = (et @ r) @ offsets  # (K, D, D)
+    scatter = (et * rho[:, None, :]) @ e - cross - np.swapaxes(cross, 1, 2)
+    scatter += np.einsum("km,md,me->kde", c, offsets, offsets)
+    scatter /= nk[:, None, None]  # eq. 2.3.8
+    # Then the Tikhonov term, on what was just computed (eq. 2.1.2).
+    covariances = _constrain(_gauss.symmetrize(scatter), nk, covariance_type)
+    covariances = _gauss.tikhonov(covariances, reg_covar)
+    return nk / nk.sum(), wrap(centre + shift, period), covariances  # eq. 2.3.6
+
+
+def _constrain(scatter: np.ndarray, nk: np.ndarray, covariance_type: str) -> np.ndarray:
+    """Project full per-component scatter matrices onto a covariance family."""
+    k, d, _ = scatter.shape
+    if covariance_type == "full":
+        return scatter
+    if covariance_type == "tied":
+        tied = np.tensordot(nk / nk.sum(), scatter, axes=1)
+        return np.broadcast_to(tied, (k, d, d)).copy()
+    diag = np.diagonal(scatter, axis1=1, axis2=2)
+    if covariance_type == "spherical":
+        diag = np.repeat(diag.mean(axis=1, keepdims=True), d, axis=1)
+    return diag[:, :, None] * np.eye(d)
+
+
+# ---------------------------------------------------------------- wrapped GMR

@@ -1,0 +1,257 @@
+"""Wrapped Gaussian mixture regression (report eq. 3.2.1), batched over the lattice.
+
+Periodic inputs are conditioned on every image of the lattice at once; periodic
+outputs are averaged on the circle (see :func:`gmr_moments`).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .. import _gauss, _gmr
+from ._wrapped_density import (
+    _inverse,
+    _lattice_maha,
+    _nearest,
+    circular_mean,
+    lattice,
+    wrap_signed,
+)
+
+
+class WrappedGMRTerms(NamedTuple):
+    """What wrapped GMR needs about one fitted mixture and one column split.
+
+    Attributes
+    ----------
+    gmr : skpbd._gmr.GMRTerms
+        The per-component regressions (eq. 3.1.17-3.1.18) and input marginals.
+    mean_out : ndarray of shape (K, D_out)
+        ``mu_i^O``.
+    period_in : ndarray of shape (D_in,)
+    period_out : ndarray of shape (D_out,)
+    offsets_in : ndarray of shape (M_in, D_in)
+        The lattice restricted to the input columns.
+    log_const : ndarray of shape (K,)
+        ``log pi_i - log|Sigma_i^I| / 2 - D_in log(2 pi) / 2``.
+    whitened_offsets : ndarray of shape (K, M_in, D_in)
+        ``(L_i^I)^{-1} v_m``.
+    slope_offsets : ndarray of shape (K, M_in, D_out)
+        ``A_i v_m``.
+    inv_period_in, inv_period_out : ndarray of shape (D_in,), (D_out,)
+        ``1 / r``, 0 on non-periodic columns (for the one-row lane).
+    """
+
+    gmr: _gmr.GMRTerms
+    mean_out: np.ndarray
+    period_in: np.ndarray
+    period_out: np.ndarray
+    offsets_in: np.ndarray
+    log_const: np.ndarray
+    whitened_offsets: np.ndarray
+    slope_offsets: np.ndarray
+    inv_period_in: np.ndarray
+    inv_period_out: np.ndarray
+
+
+def gmr_terms(
+    weights: np.ndarray,
+    means: np.ndarray,
+    covariances: np.ndarray,
+    period: np.ndarray,
+    n_tiles: int,
+    in_idx,
+    out_idx,
+) -> WrappedGMRTerms:
+    """Precompute wrapped GMR for the split ``in_idx -> out_idx``.
+
+    Parameters
+    ----------
+    weights : ndarray of shape (K,)
+    means : ndarray of shape (K, D)
+    covariances : ndarray of shape (K, D, D)
+    period : ndarray of shape (D,)
+    n_tiles : int
+    in_idx, out_idx : sequence of int
+
+    Returns
+    -------
+    WrappedGMRTerms
+    """
+    in_idx = np.asarray(in_idx, dtype=np.intp)
+    out_idx = np.asarray(out_idx, dtype=np.intp)
+    g = _gmr.precompute(weights, means, covariances, in_idx, out_idx)
+    offsets = lattice(period[in_idx], n_tiles)
+    d_in = len(in_idx)
+    return WrappedGMRTerms(
+        gmr=g,
+        mean_out=np.ascontiguousarray(means[:, out_idx]),
+        period_in=period[in_idx],
+        period_out=period[out_idx],
+        offsets_in=offsets,
+        log_const=g.log_weights - 0.5 * (g.log_det_in + d_in * _gauss.LOG_2PI),
+        whitened_offsets=offsets @ np.swapaxes(g.inv_chol_in, -1, -2),
+        slope_offsets=offsets @ np.swapaxes(g.slope, -1, -2),
+        inv_period_in=_inverse(period[in_idx]),
+        inv_period_out=_inverse(period[out_idx]),
+    )
+
+
+def _input_log_weights(
+    terms: WrappedGMRTerms, x_in: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Log weights of eq. 3.2.1, the input log-marginal and the input deviations.
+
+    Returns
+    -------
+    log_h : ndarray of shape (N, K * M_in)
+        Normalized over components and offsets together, component-major.
+    log_marginal : ndarray of shape (N,)
+        ``log P(xi^I)`` under the wrapped input marginal.
+    diff : ndarray of shape (K, N, D_in)
+        Nearest-image deviations ``wrap(xi^I - mu_i^I)``.
+    """
+    g = terms.gmr
+    k = g.mean_in.shape[0]
+    n, m = x_in.shape[0], terms.offsets_in.shape[0]
+    diff = _nearest(x_in, g.mean_in, terms.period_in)
+    a = diff @ np.swapaxes(g.inv_chol_in, -1, -2)
+    maha = _lattice_maha(a, terms.whitened_offsets)  # (K, N, M)
+    log_p = terms.log_const[:, None, None] - 0.5 * maha
+    log_p = np.moveaxis(log_p, 1, 0).reshape(n, k * m)
+    peak = log_p.max(axis=1, keepdims=True)
+    log_marginal = np.log(np.exp(log_p - peak).sum(axis=1, keepdims=True)) + peak
+    return log_p - log_marginal, log_marginal[:, 0], diff
+
+
+def gmr_log_marginal(terms: WrappedGMRTerms, x_in: np.ndarray) -> np.ndarray:
+    """``log P(xi^I)`` under the wrapped input marginal, shape (N,)."""
+    return _input_log_weights(terms, x_in)[1]
+
+
+def gmr_conditional(
+    terms: WrappedGMRTerms, x_in: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Conditional mixture of wrapped GMR over components and input offsets.
+
+    Weights ``h_{t,m,i}`` and means
+    ``mu_i^O + Sigma_i^OI (Sigma_i^I)^{-1} (xi^I - v_m - mu_i^I)`` of eq. 3.2.1, the
+    images taken around each component's input mean. The weights are normalized
+    over ``m`` and ``i`` together (as printed, over ``i`` only, they would sum to
+    ``M`` over the lattice; DESIGN.md erratum).
+
+    Parameters
+    ----------
+    terms : WrappedGMRTerms
+    x_in : ndarray of shape (N, D_in)
+
+    Returns
+    -------
+    weights : ndarray of shape (N, K * M_in)
+        Component-major: column ``i * M_in + m``. Rows sum to one.
+    means : ndarray of shape (N, K * M_in, D_out)
+        In the unwrapped chart of each component: periodic outputs are not
+        reduced to one period.
+    """
+    log_h, _, diff = _input_log_weights(terms, x_in)
+    n = x_in.shape[0]
+    # eq. 3.2.1: mu_i^O + A_i (d_ni - v_m), d the nearest-image input deviation.
+    slope_t = np.swapaxes(terms.gmr.slope, -1, -2)
+    means = (diff @ slope_t)[:, :, None, :] - terms.slope_offsets[:, None]
+    means += terms.mean_out[:, None, None, :]
+    return np.exp(log_h), np.moveaxis(means, 1, 0).reshape(n, log_h.shape[1], -1)
+
+
+def gmr_moments(
+    terms: WrappedGMRTerms, x_in: np.ndarray, return_cov: bool = True
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Moment-matched wrapped GMR (eq. 3.2.1 and its covariance).
+
+    Non-periodic outputs get the weighted mean of eq. 3.2.1. Periodic outputs get
+    the weighted *circular* mean of the component predictions (see
+    :func:`circular_mean`), inside one period: two predictions just above 0 and
+    just below ``r`` average to about 0, not ``r / 2``.
+
+    The covariance is the law of total covariance taken in the local chart around
+    the returned mean: ``sum h Sigma_i^O + sum h d d^T`` with the deviations
+    ``d = wrap(mu_{m,i}^O - mean)`` reduced to ``[-r/2, r/2]`` on periodic outputs.
+    It is the covariance of the unwrapped (tangent) displacement from the mean,
+    meaningful while its standard deviations are small compared with the period;
+    it is not a circular variance and does not saturate at the uniform
+    distribution.
+
+    Parameters
+    ----------
+    terms : WrappedGMRTerms
+    x_in : ndarray of shape (N, D_in)
+    return_cov : bool, default=True
+
+    Returns
+    -------
+    mean : ndarray of shape (N, D_out)
+    cov : ndarray of shape (N, D_out, D_out) or None
+    """
+    h, mu = gmr_conditional(terms, x_in)
+    mean = circular_mean(mu, h, terms.period_out, axis=1)
+    if not return_cov:
+        return mean, None
+    n, km, d_out = mu.shape
+    k = terms.gmr.cond_cov.shape[0]
+    h_k = h.reshape(n, k, km // k).sum(axis=2)
+    within = (h_k @ terms.gmr.cond_cov.reshape(k, d_out * d_out)).reshape(
+        n, d_out, d_out
+    )
+    dev = wrap_signed(mu - mean[:, None, :], terms.period_out)
+    between = np.einsum("nko,nkp->nop", dev * h[:, :, None], dev)
+    return mean, _gauss.symmetrize(within + between)
+
+
+def gmr_moments_row(
+    terms: WrappedGMRTerms, x: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`gmr_moments` for one query, with the fewest numpy calls.
+
+    The same formulas, written without column masks: with ``1 / r = 0`` on
+    non-periodic columns, the wrap of a deviation subtracts exactly 0 there and
+    the circular mean reduces to the arithmetic mean (its reference angle is 0).
+
+    Parameters
+    ----------
+    terms : WrappedGMRTerms
+    x : ndarray of shape (D_in,)
+
+    Returns
+    -------
+    mean : ndarray of shape (D_out,)
+    cov : ndarray of shape (D_out, D_out)
+    """
+    g = terms.gmr
+    k, d_out = terms.mean_out.shape
+    r_in, r_out, inv_out = terms.period_in, terms.period_out, terms.inv_period_out
+    diff = x - g.mean_in
+    diff -= r_in * np.rint(diff * terms.inv_period_in)  # (K, D_in), nearest image
+    a = (g.inv_chol_in @ diff[:, :, None])[:, None, :, 0] - terms.whitened_offsets
+    log_p = terms.log_const[:, None] - 0.5 * (a * a).sum(axis=2)  # (K, M)
+    h = np.exp(log_p - log_p.max())
+    h /= h.sum()
+    mu = (g.slope @ diff[:, :, None])[:, :, 0] + terms.mean_out
+    mu = (mu[:, None, :] - terms.slope_offsets).reshape(-1, d_out)  # eq. 3.2.1
+    h_k = h.sum(axis=1)
+    h = h.ravel()
+    # Circular mean (see circular_mean): resultant direction, then one step.
+    theta = mu * (2.0 * np.pi * inv_out)
+    ref = np.arctan2(h @ np.sin(theta), h @ np.cos(theta)) * (r_out / (2.0 * np.pi))
+    dev = mu - ref
+    dev -= r_out * np.rint(dev * inv_out)
+    mean = ref + h @ dev
+    mean -= r_out * np.floor(mean * inv_out)
+    mean = np.where(mean >= r_out, mean - r_out, mean)  # r_out = 0: no change
+    dev = mu - mean
+    dev -= r_out * np.rint(dev * inv_out)
+    cov = (h_k @ g.cond_cov.reshape(k, -1)).reshape(d_out, d_out) + (dev.T * h) @ dev
+    return mean, _gauss.symmetrize(cov)
+
+
+# ------------------------------------------------------------------- estimator
