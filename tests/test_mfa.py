@@ -427,7 +427,7 @@ def test_warm_start_continues_the_previous_fit():
         ({"n_factors": 5}, "n_factors=5 must be smaller than n_features=4"),
         ({"n_factors": 1.5}, "n_factors must be an integer"),
         ({"noise": "full"}, "noise must be one of"),
-        ({"reg_covar": -1.0}, "reg_covar must be >= 0"),
+        ({"reg_covar": -1.0}, "reg_covar must be a finite non-negative"),
         ({"n_components": 0}, "n_components must be >= 1"),
     ],
 )

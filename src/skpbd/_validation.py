@@ -31,8 +31,11 @@ def check_real(
     if isinstance(value, bool) or not isinstance(value, Real) or not np.isfinite(value):
         raise ValueError(f"{name} must be a finite real number; got {value!r}.")
     if low is not None and (value <= low if strict else value < low):
-        op = ">" if strict else ">="
-        raise ValueError(f"{name} must be {op} {low}; got {value}.")
+        if low == 0:
+            kind = "positive (> 0)" if strict else "non-negative (>= 0)"
+        else:
+            kind = f"{'>' if strict else '>='} {low}"
+        raise ValueError(f"{name} must be a finite {kind} number; got {value!r}.")
     return float(value)
 
 

@@ -7,9 +7,9 @@ rounding-level asymmetry.
 
 from __future__ import annotations
 
-import numbers
-
 import numpy as np
+
+from .._validation import check_real
 
 EPS = float(np.finfo(float).eps)
 
@@ -32,18 +32,6 @@ def as_real_array(value, name: str) -> np.ndarray:
     if not np.isfinite(arr).all():
         raise ValueError(f"{name} contains NaN or infinite values.")
     return arr
-
-
-def positive_scalar(value, name: str, *, allow_zero: bool = False) -> float:
-    """A real finite scalar that is positive (or non-negative)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a real number; got {value!r}.")
-    value = float(value)
-    bound_ok = value >= 0.0 if allow_zero else value > 0.0
-    if not np.isfinite(value) or not bound_ok:
-        kind = "non-negative" if allow_zero else "positive"
-        raise ValueError(f"{name} must be a finite {kind} number; got {value!r}.")
-    return value
 
 
 def check_symmetric(mat: np.ndarray, name: str) -> np.ndarray:
@@ -111,7 +99,7 @@ def cost_matrix(
     """
     arr = as_real_array(value, name)
     if arr.ndim == 0:
-        scalar = positive_scalar(float(arr), name, allow_zero=not definite)
+        scalar = check_real(float(arr), name, low=0.0, strict=definite)
         return scalar * np.eye(dim)
     ok_ndim = (2, 3) if batch else (2,)
     if arr.ndim not in ok_ndim or arr.shape[-2:] != (dim, dim):

@@ -12,7 +12,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy import linalg
 
-from ._checks import as_real_array, positive_scalar
+from .._validation import check_real
+from ._checks import as_real_array
 
 __all__ = ["Trajectory", "attractor_path", "simulate"]
 
@@ -143,7 +144,7 @@ def simulate(
     if ref.ndim != 2 or ref.shape[0] == 0 or ref.shape[1] == 0:
         raise ValueError(f"reference must have shape (T, D); got shape {ref.shape}.")
     n_t, d = ref.shape
-    dt = positive_scalar(dt, "dt")
+    dt = check_real(dt, "dt", low=0.0, strict=True)
     if method not in ("zoh", "exact"):
         raise ValueError(f"method must be 'zoh' or 'exact'; got {method!r}.")
     kp = gain_stack(stiffness, n_t, d, "stiffness")

@@ -17,8 +17,8 @@ from scipy.linalg import lapack
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .._validation import check_choice, fast_rows
-from ._checks import EPS, SYMMETRY_RTOL, as_real_array, cost_matrix, positive_scalar
+from .._validation import check_choice, check_real, fast_rows
+from ._checks import EPS, SYMMETRY_RTOL, as_real_array, cost_matrix
 from ._riccati import (
     _gains_from_eig,
     cost_similarity,
@@ -167,9 +167,11 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
     def _set_costs(self, d: int) -> None:
         """Validate the hyper-parameters for ``D = d``; cache what transform needs."""
         check_choice(self.horizon, "horizon", ("infinite", "finite"))
-        positive_scalar(self.dt, "dt")
-        self._state_cost = positive_scalar(self.state_cost, "state_cost")
-        positive_scalar(self.terminal_cost, "terminal_cost", allow_zero=True)
+        check_real(self.dt, "dt", low=0.0, strict=True)
+        self._state_cost = check_real(
+            self.state_cost, "state_cost", low=0.0, strict=True
+        )
+        check_real(self.terminal_cost, "terminal_cost", low=0.0)
         if not isinstance(self.feedforward, (bool, np.bool_)):
             raise ValueError(f"feedforward must be a bool; got {self.feedforward!r}.")
         r = as_real_array(self.control_cost, "control_cost")

@@ -14,13 +14,13 @@ from scipy import linalg
 from scipy.linalg import lapack
 from scipy.sparse.csgraph import connected_components
 
+from .._validation import check_real
 from ._checks import (
     EPS,
     as_real_array,
     check_psd,
     check_symmetric,
     cost_matrix,
-    positive_scalar,
     spd_cholesky,
 )
 
@@ -58,7 +58,7 @@ def _check_are_args(a, b, q, r):
     q = check_symmetric(q, "q")
     r = as_real_array(r, "r")
     if r.ndim == 0:
-        r = positive_scalar(float(r), "r") * np.eye(m)
+        r = check_real(float(r), "r", low=0.0, strict=True) * np.eye(m)
     if r.shape != (m, m):
         raise ValueError(
             f"r must be a positive scalar or have shape ({m}, {m}); "
@@ -394,7 +394,7 @@ def _control_cost_factor(control_cost, n_dims, velocity_cost):
     """Split ``control_cost`` into a scalar ``r`` and an optional Cholesky factor."""
     r = as_real_array(control_cost, "control_cost")
     if r.ndim == 0:
-        return positive_scalar(float(r), "control_cost"), None
+        return check_real(float(r), "control_cost", low=0.0, strict=True), None
     cost_matrix(r, n_dims, "control_cost", definite=True)
     if velocity_cost != 0.0:
         raise ValueError(
@@ -450,7 +450,7 @@ def double_integrator_gains(
         )
     q = check_psd(q, "position_cost")
     n_dims = q.shape[-1]
-    qv = positive_scalar(velocity_cost, "velocity_cost", allow_zero=True)
+    qv = check_real(velocity_cost, "velocity_cost", low=0.0)
     r, r_chol = _control_cost_factor(control_cost, n_dims, qv)
     if r_chol is not None:
         # M = L^{-1} Q L^{-T}
@@ -574,7 +574,7 @@ def solve_finite_horizon_lqr(
     -------
     FiniteHorizonSolution
     """
-    dt = positive_scalar(dt, "dt")
+    dt = check_real(dt, "dt", low=0.0, strict=True)
     a = as_real_array(a, "a")
     if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] == 0:
         raise ValueError(f"a must be a non-empty square matrix; got shape {a.shape}.")
