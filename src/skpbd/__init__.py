@@ -7,9 +7,19 @@ minimal-intervention control (:mod:`skpbd.control`), task frames
 optional matplotlib helpers (:mod:`skpbd.plotting`).
 """
 
-from .mixture import GMM
+from .control import AttractorTransformer, LQRImpedance
+from .mixture import GMM, MFA, WrappedGMM
 from .model_selection import aic_scorer, bic_scorer
 
 __version__ = "0.1.0.dev0"
 
-__all__ = ["GMM", "__version__", "aic_scorer", "bic_scorer"]
+__all__ = [
+    "GMM",
+    "MFA",
+    "AttractorTransformer",
+    "LQRImpedance",
+    "WrappedGMM",
+    "__version__",
+    "aic_scorer",
+    "bic_scorer",
+]
