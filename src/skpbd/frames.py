@@ -14,6 +14,8 @@ cross-validation splitters and metadata routing index them like ``sample_weight`
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 __all__ = [
@@ -39,6 +41,15 @@ def _where(index: tuple[int, ...], n_lead: int) -> str:
     if n_lead == 1:
         return f"frame {index[0]} (shared by all samples)"
     return f"index {index}"
+
+
+@functools.cache
+def _bottom_row(d: int) -> np.ndarray:
+    """``[0, ..., 0, 1]`` of length ``d + 1`` (read-only, shared)."""
+    row = np.zeros(d + 1)
+    row[d] = 1.0
+    row.flags.writeable = False
+    return row
 
 
 def _first_bad(mask: np.ndarray) -> tuple[int, ...]:
@@ -168,8 +179,8 @@ def _check_and_invert(
             f"{name}: {_where(index, n_lead)} contains NaN or infinite values."
         )
     last = frames[..., d, :]
-    if last[..., :d].any() or (last[..., d] != 1.0).any():
-        bottom = np.eye(d + 1)[d]
+    bottom = _bottom_row(d)
+    if (last != bottom).any():
         index = _first_bad((last != bottom).any(axis=-1))
         raise ValueError(
             f"{name}: the last row of {_where(index, n_lead)} is "

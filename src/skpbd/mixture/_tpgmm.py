@@ -15,21 +15,28 @@ GMR runs.
 
 Implementation notes:
 
-* The product is computed in information form. With ``M_j = blkdiag(I,
-  A_j^{-1})`` and ``c_j = [0, A_j^{-1} b_j]``, the transformed factor has
-  precision ``M_j^T Lambda_i^(j) M_j`` and information vector ``M_j^T
-  (Lambda_i^(j) mu_i^(j) + Lambda_i^(j) c_j)``; both sum over the frames (eq.
-  6.0.6-6.0.7 without one inverse per factor). GMR then conditions the canonical
-  form directly: ``Sigma^O|I = Lambda_OO^{-1}``, slope ``-Lambda_OO^{-1}
-  Lambda_OI``, offset ``Lambda_OO^{-1} xi_O``, and the input marginal has precision
-  ``Lambda_II - Lambda_IO Lambda_OO^{-1} Lambda_OI`` (a Schur complement). Only
-  ``Lambda_OO`` (D x D) and that ``n_in x n_in`` complement are factorized.
+* The product is computed in square-root information form (eq. 6.0.5-6.0.7
+  without one inverse per factor). With ``M_j`` the map from the global ``[y, x]``
+  to frame j's local ``[x, A_j^{-1} y]`` and ``c_j = [0, A_j^{-1} b_j]``, each
+  factor's exponent is ``|U_ij^T (M_j g - mu_i^(j) - c_j)|^2`` (``U U^T`` its
+  precision); stacking the whitened ``[U^T M_j, U^T (mu + c_j)]`` of all frames and
+  taking one Cholesky factorization of their Gram matrix gives ``R`` and ``s``
+  with summed precision ``R^T R`` and information ``R^T s``. With the outputs
+  ordered first, ``R = [[R_OO, R_OI], [0, R_II]]`` holds GMR directly:
+  ``Sigma^O|I = R_OO^{-1} R_OO^{-T}``, slope ``-R_OO^{-1} R_OI``, offset
+  ``R_OO^{-1} s_O``, and the input marginal has precision ``R_II^T R_II`` (the
+  Schur complement of ``Lambda_OO``) and whitened mean ``s_I``. Per situation this
+  costs one Cholesky factorization and one ``D x D`` triangular inverse per
+  component, batched over components (and queries, for moving frames).
 * The E-step sums the log-likelihoods of all frames (the product of eq. 6.0.1)
-  with one matrix product: the whitening factors of every component and frame are
-  laid out block-diagonally against the frames' data side by side.
+  by one matrix product of the weights ``[m^T Lambda m, -2 Lambda m, Lambda_ab]``
+  with the data features ``[1, z, upper(z z^T)]`` of the centred data; the M-step
+  takes the weighted counts, means and second moments from one matrix product
+  of the responsibilities with the same features.
 * As in the report, each frame's Gaussian includes the inputs, so the input
   likelihood enters the E-step once per frame, and the product sharpens the
-  input marginal (roughly ``Sigma^II / P``). With one frame all of this reduces to
+  input marginal (roughly ``Sigma^II / P``), which makes the GMR weights switch
+  faster between components. With one frame all of this reduces to
   :class:`~skpbd.mixture.GMM`.
 """
 
@@ -38,7 +45,7 @@ from __future__ import annotations
 from functools import cached_property
 
 import numpy as np
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from .. import _gauss, _gmr
 from .._validation import check_array_finite, check_real, fast_rows
@@ -50,7 +57,7 @@ from ._gmm import _CANCELLATION_LIMIT, GMM
 class _FrameData:
     """Every frame's joint data ``[x, y^(j)]`` side by side, centred: (N, P * Dj).
 
-    ``features`` holds ``[1, z, upper(z z^T)]`` of every sample (frame after frame
+    ``features_t`` holds ``[1, z, upper(z z^T)]`` of every sample (frame after frame
     for the last two): the M-step's weighted counts, means and second moments, and
     the E-step's quadratic forms, are each one matrix product with it. Centring on
     the data mean keeps the one-pass moments and the expanded quadratic forms
@@ -70,17 +77,29 @@ class _FrameData:
         self.shift = joint.mean(axis=0)
         self.centered = joint - self.shift
         self.upper = np.triu_indices(self.dim)
-        # z^T Lambda z = sum over the upper triangle of (1 or 2) Lambda_ab z_a z_b.
-        self.pair_factor = np.where(self.upper[0] == self.upper[1], 1.0, 2.0)
+        # -z^T Lambda z / 2 = sum over the upper triangle of -(1/2 or 1) Lambda_ab
+        # z_a z_b.
+        self.half_pair_factor = np.where(self.upper[0] == self.upper[1], -0.5, -1.0)
+        # Position in the upper triangle of every entry (a, b) of a full matrix.
+        position = np.empty((self.dim, self.dim), dtype=np.intp)
+        position[self.upper] = np.arange(len(self.upper[0]))
+        position.T[self.upper] = np.arange(len(self.upper[0]))
+        self.full_from_upper = position.ravel()
 
     @cached_property
-    def features(self) -> np.ndarray:
-        """``[1, z, upper(z z^T)]`` per sample, (N, 1 + P * Dj + P * T)."""
+    def features_t(self) -> np.ndarray:
+        """``[1, z, upper(z z^T)]`` per sample, samples last: (1 + P*Dj + P*T, N).
+
+        Sample-last and contiguous, both products with the responsibilities
+        and with the E-step weights run about twice as fast as with the
+        sample-first layout (measured, N = 2000).
+        """
         n = len(self.centered)
         i, j = self.upper
-        z = self.centered.reshape(n, self.n_frames, self.dim)
-        products = (z[:, :, i] * z[:, :, j]).reshape(n, -1)
-        return np.hstack([np.ones((n, 1)), self.centered, products])
+        z_t = np.ascontiguousarray(self.centered.T)
+        by_frame = z_t.reshape(self.n_frames, self.dim, n)
+        products = (by_frame[:, i] * by_frame[:, j]).reshape(-1, n)
+        return np.concatenate([np.ones((1, n)), z_t, products])
 
 
 def _condition_square_root(root: np.ndarray, n_out: int) -> tuple:
@@ -139,7 +158,11 @@ def _terms_from_square_root(
     diag_in = np.diagonal(r_ii, axis1=-2, axis2=-1)
     return _gmr.GMRTerms(
         log_weights=log_weights,
-        mean_in=np.linalg.solve(r_ii, s_i[..., None])[..., 0],
+        mean_in=(
+            s_i / r_ii[..., 0]  # one input: a division
+            if r_ii.shape[-1] == 1
+            else np.linalg.solve(r_ii, s_i[..., None])[..., 0]
+        ),
         inv_chol_in=r_ii,
         log_det_in=-2.0 * np.log(np.abs(diag_in)).sum(axis=-1),
         slope=slope,
@@ -329,19 +352,27 @@ class TPGMM(BaseMixture):
     def _check_model_params(self, Z):
         if self.eigenvalue_floor is not None:
             check_real(self.eigenvalue_floor, "eigenvalue_floor", low=0.0)
+        shape = (self.n_components, self.n_frames_, self._n_joint)
+        if (
+            self.warm_start
+            and hasattr(self, "converged_")
+            and (self.means_.shape != shape)
+        ):
+            raise ValueError(
+                f"warm_start=True needs data of the previous fit's shape: means of "
+                f"shape {self.means_.shape} (K, P, Dj) cannot start a fit with "
+                f"K={shape[0]}, P={shape[1]}, Dj={shape[2]}."
+            )
 
     def _m_step(self, data, resp):
         """M-step, eq. 6.0.2-6.0.4, then regularization (eq. 2.1.1-2.1.2)."""
         k, p, dj = resp.shape[1], data.n_frames, data.dim
-        sums = resp.T @ data.features  # counts, first and second moments at once
+        sums = (data.features_t @ resp).T  # counts, first and second moments at once
         nk = sums[:, 0] + 10 * np.finfo(float).eps
         sums /= nk[:, None]
         means_c = sums[:, 1 : 1 + p * dj].reshape(k, p, dj)
-        i, j = data.upper
         second = sums[:, 1 + p * dj :].reshape(k, p, -1)
-        cov = np.empty((k, p, dj, dj))
-        cov[:, :, i, j] = second
-        cov[:, :, j, i] = second
+        cov = second[..., data.full_from_upper].reshape(k, p, dj, dj)
         cov -= means_c[..., :, None] * means_c[..., None, :]
         # One-pass moments cancel for tight components far from the data centre:
         # recompute those from centred differences (same rule as the GMM).
@@ -354,7 +385,7 @@ class TPGMM(BaseMixture):
                 resp[:, kk].T
             )[:, :, None]
             cov[kk, pp] = np.swapaxes(diff, 1, 2) @ diff / nk[kk, None, None]
-        cov = _gauss.tikhonov(_gauss.symmetrize(cov), self.reg_covar)
+        cov = _gauss.tikhonov(cov, self.reg_covar)  # symmetric by construction
         if self.eigenvalue_floor is not None:
             cov = _gauss.eigenvalue_floor(cov, self.eigenvalue_floor)
         chol = _gauss.cholesky(cov, name="component covariance")
@@ -371,27 +402,30 @@ class TPGMM(BaseMixture):
         Eq. 6.0.1 in the log domain. The Mahalanobis distances of all frames,
         ``sum_j (z_j - m_kj)^T Lambda_kj (z_j - m_kj)``, expand into one matrix
         product of the data features ``[1, z, upper(z z^T)]`` with the weights
-        ``[m^T Lambda m, -2 Lambda m, (1|2) Lambda_ab]`` (centred coordinates).
+        ``[m^T Lambda m, -2 Lambda m, (1|2) Lambda_ab]`` (centred coordinates),
+        scaled by -1/2 and with the constant of the log-density on the first.
         """
         k, p, dj = self.means_.shape
         lam = self.precisions_
         centre = self.means_ - data.shift.reshape(p, dj)
         eta = np.einsum("kpij,kpj->kpi", lam, centre)
         i, j = data.upper
-        weights = np.empty((k, data.features.shape[1]))
-        weights[:, 0] = np.einsum("kpi,kpi->k", eta, centre)
-        weights[:, 1 : 1 + p * dj] = -2.0 * eta.reshape(k, -1)
-        weights[:, 1 + p * dj :] = (lam[..., i, j] * data.pair_factor).reshape(k, -1)
-        maha = weights @ data.features.T  # (K, N)
-        np.maximum(maha, 0.0, out=maha)  # rounding of the expanded form
         diag = np.diagonal(self.precisions_cholesky_, axis1=-2, axis2=-1)
         log_det_prec = 2.0 * np.log(np.abs(diag)).sum(axis=(1, 2))
         with np.errstate(divide="ignore"):
             log_w = np.log(self.weights_)
         const = log_w + 0.5 * (log_det_prec - p * dj * _gauss.LOG_2PI)
-        maha *= -0.5
-        maha += const[:, None]
-        return maha.T
+        # -maha / 2 + const as one product: the constant rides on the ones column.
+        weights = np.empty((k, data.features_t.shape[0]))
+        weights[:, 0] = const - 0.5 * np.einsum("kpi,kpi->k", eta, centre)
+        weights[:, 1 : 1 + p * dj] = eta.reshape(k, -1)
+        weights[:, 1 + p * dj :] = (lam[..., i, j] * data.half_pair_factor).reshape(
+            k, -1
+        )
+        log_prob = weights @ data.features_t  # (K, N)
+        # maha >= 0: clip what the rounding of the expanded form pushed above const.
+        np.minimum(log_prob, const[:, None], out=log_prob)
+        return log_prob.T
 
     def _n_parameters(self) -> int:
         """``K - 1`` weights and, per component and frame, a mean and a full
@@ -422,6 +456,16 @@ class TPGMM(BaseMixture):
         self._white_mean_ = np.einsum("kpij,kpj->kpi", u_t, self.means_).reshape(k, -1)
         with np.errstate(divide="ignore"):
             self._log_weights_ = np.log(self.weights_)
+        # The constant part of every situation's design matrix: the inputs pass
+        # through the frames unchanged (see _square_root).
+        q = self.n_features_in_
+        self._design_ = np.zeros((p, dj, dj + 1))
+        self._design_[:, :q, dj - q : dj] = np.eye(q)
+
+    def _after_fit(self) -> None:
+        """The engine's GMR terms serve ``frames=None``, i.e. one-frame models."""
+        if self.n_frames_ == 1:
+            super()._after_fit()
 
     def _gmr_terms(self, in_idx, out_idx) -> _gmr.GMRTerms:
         """GMR terms of the identity situation (every frame at the origin)."""
@@ -476,8 +520,8 @@ class TPGMM(BaseMixture):
         q, d, p = self.n_features_in_, self.n_outputs_, self.n_frames_
         dj = q + d
         lead = frames.shape[:-3]
-        design = np.zeros(lead + (p, dj, dj + 1))
-        design[..., :q, d:dj] = np.eye(q)
+        design = np.empty(lead + self._design_.shape)
+        design[...] = self._design_
         # [A^{-1}, -A^{-1} b] is the top of the inverse frame: the design's last
         # column holds -c, hence the sign flip when adding the whitened means.
         design[..., q:, :d] = inverse[..., :d, :d]
@@ -680,10 +724,12 @@ class TPGMM(BaseMixture):
         -------
         ndarray of shape (N,)
         """
-        check_is_fitted(self)
-        if y is not None or self.n_frames_ == 1 or not self.n_outputs_:
-            return super().score_samples(X, y)
-        X = validate_data(self, X, reset=False, dtype=np.float64)
+        return super().score_samples(X, y)
+
+    def _input_log_marginal(self, X) -> np.ndarray:
+        """``log sum_k pi_k prod_j N(x | mu_k^(j),I, Sigma_k^(j),II)``, (N,)."""
+        if self.n_frames_ == 1:
+            return super()._input_log_marginal(X)
         q = self.n_features_in_
         mean = self.means_[:, :, :q]  # (K, P, q)
         chol = _gauss.cholesky(self.covariances_[:, :, :q, :q])
@@ -691,9 +737,7 @@ class TPGMM(BaseMixture):
         log_det = _gauss.log_det_from_cholesky(chol)  # (K, P)
         z = np.einsum("kpij,nkpj->nkpi", inv_l, X[:, None, None, :] - mean)
         log_n = -0.5 * ((z**2).sum(-1) + log_det + q * _gauss.LOG_2PI)  # (N, K, P)
-        with np.errstate(divide="ignore"):
-            log_w = np.log(self.weights_)
-        return _logsumexp_rows(log_w + log_n.sum(axis=-1))
+        return _logsumexp_rows(self._log_weights_ + log_n.sum(axis=-1))
 
     def condition(
         self, X_in, in_features, out_features=None, frames=None
