@@ -19,15 +19,17 @@ Implementation notes:
   without one inverse per factor). With ``M_j`` the map from the global ``[y, x]``
   to frame j's local ``[x, A_j^{-1} y]`` and ``c_j = [0, A_j^{-1} b_j]``, each
   factor's exponent is ``|U_ij^T (M_j g - mu_i^(j) - c_j)|^2`` (``U U^T`` its
-  precision); stacking the whitened ``[U^T M_j, U^T (mu + c_j)]`` of all frames and
-  taking one Cholesky factorization of their Gram matrix gives ``R`` and ``s``
-  with summed precision ``R^T R`` and information ``R^T s``. With the outputs
-  ordered first, ``R = [[R_OO, R_OI], [0, R_II]]`` holds GMR directly:
-  ``Sigma^O|I = R_OO^{-1} R_OO^{-T}``, slope ``-R_OO^{-1} R_OI``, offset
-  ``R_OO^{-1} s_O``, and the input marginal has precision ``R_II^T R_II`` (the
-  Schur complement of ``Lambda_OO``) and whitened mean ``s_I``. Per situation this
-  costs one Cholesky factorization and one ``D x D`` triangular inverse per
-  component, batched over components (and queries, for moving frames).
+  precision). The whitened systems ``[U^T M_j, U^T (mu + c_j)]`` of all frames,
+  stacked, are an affine function of the inverse frames, precomputed at fit time
+  (one matrix product per situation, or per query for moving frames); one
+  Cholesky factorization of their Gram matrix gives ``L`` with summed precision
+  ``L L^T`` and information ``L s``. With the outputs ordered first, ``L =
+  [[L_OO, 0], [L_IO, L_II]]`` holds GMR directly: ``Sigma^O|I = L_OO^{-T}
+  L_OO^{-1}``, slope ``-L_OO^{-T} L_IO^T``, offset ``L_OO^{-T} s_O``, and the
+  input marginal has precision ``L_II L_II^T`` (the Schur complement of
+  ``Lambda_OO``) and whitened mean ``s_I``. Per situation this costs one
+  Cholesky factorization and one ``D x D`` triangular inverse per component,
+  batched over components (and queries).
 * The E-step sums the log-likelihoods of all frames (the product of eq. 6.0.1)
   by one matrix product of the weights ``[m^T Lambda m, -2 Lambda m, Lambda_ab]``
   with the data features ``[1, z, upper(z z^T)]`` of the centred data; the M-step
@@ -102,89 +104,101 @@ class _FrameData:
         return np.concatenate([np.ones((1, n)), z_t, products])
 
 
-def _condition_square_root(root: np.ndarray, n_out: int) -> tuple:
-    """Conditional and input-marginal pieces of square-root information factors.
+# Value of the constant row appended to every stacked system (see
+# TPGMM._factor): it puts at least this squared on the last pivot of the
+# Cholesky factorization, which no other entry of the factor depends on, so
+# that the pivot stays positive when the frames agree exactly (one frame) and
+# whatever the rounding of the squared residual (up to ~1e31).
+_PIVOT_GUARD = 1e8
+
+
+def _condition_factor(low: np.ndarray, n_out: int) -> tuple:
+    """Conditional and input-marginal pieces of a product's Cholesky factor.
 
     Parameters
     ----------
-    root : ndarray of shape (..., K, Dj, Dj + 1)
-        ``[R, s]`` with ``R`` upper triangular, ``Lambda = R^T R`` and information
-        ``xi = R^T s``, the variables ordered outputs first: ``R = [[R_OO, R_OI],
-        [0, R_II]]``.
+    low : ndarray of shape (..., K, Dj + 1, Dj + 1)
+        Lower Cholesky factor of ``[[Lambda, xi], [xi^T, .]]`` (precision and
+        information of each component's product), the variables ordered outputs
+        first: ``L = [[L_OO, 0, 0], [L_IO, L_II, 0], [s_O^T, s_I^T, .]]``, so that
+        ``Lambda = L' L'^T`` with ``L'`` the leading ``Dj x Dj`` block and ``xi =
+        L' s``.
     n_out : int
 
     Returns
     -------
     slope : ndarray of shape (..., K, D, n_in)
-        ``-R_OO^{-1} R_OI``.
+        ``-L_OO^{-T} L_IO^T`` (``= -Lambda_OO^{-1} Lambda_OI``).
     offset : ndarray of shape (..., K, D)
-        ``R_OO^{-1} s_O``; with the slope, ``E[y | x] = slope x + offset``.
+        ``L_OO^{-T} s_O``; ``E[y | x] = slope x + offset``.
     cond_cov : ndarray of shape (..., K, D, D)
-        ``Lambda_OO^{-1} = R_OO^{-1} R_OO^{-T}``.
-    r_ii : ndarray of shape (..., K, n_in, n_in)
-        Square root of the input marginal's precision ``R_II^T R_II`` (the Schur
-        complement of ``Lambda_OO``): the marginal is ``N(R_II^{-1} s_I,
-        (R_II^T R_II)^{-1})``.
+        ``Lambda_OO^{-1} = L_OO^{-T} L_OO^{-1}``.
+    l_ii : ndarray of shape (..., K, n_in, n_in)
+        The input marginal's precision (the Schur complement of ``Lambda_OO``)
+        is ``L_II L_II^T`` and its whitened mean ``L_II^T mu_I = s_I``.
     s_i : ndarray of shape (..., K, n_in)
     """
     d = n_out
-    try:  # triangular R_OO: LU with pivoting is backward stable here
-        inv_oo = np.linalg.inv(root[..., :d, :d])
+    dj = low.shape[-1] - 1
+    try:  # triangular L_OO: LU with pivoting is backward stable here
+        inv_oo = np.linalg.inv(low[..., :d, :d])
     except np.linalg.LinAlgError:
         raise ValueError(
             "the product of the transformed frame Gaussians is degenerate; check "
             "the frames for extreme scales."
         ) from None
-    solved = inv_oo @ root[..., :d, d:]  # [R_OO^{-1} R_OI, R_OO^{-1} s_O]
-    cond_cov = inv_oo @ np.swapaxes(inv_oo, -1, -2)  # symmetric: M M^T
+    # Rows [L_IO; s_O^T] times L_OO^{-1}: [-slope^T; offset^T].
+    solved = low[..., d:, :d] @ inv_oo
+    cond_cov = np.swapaxes(inv_oo, -1, -2) @ inv_oo  # symmetric: M^T M
     return (
-        -solved[..., :-1],
-        solved[..., -1],
+        -np.swapaxes(solved[..., :-1, :], -1, -2),
+        solved[..., -1, :],
         cond_cov,
-        root[..., d:, d:-1],
-        root[..., d:, -1],
+        low[..., d:dj, d:dj],
+        low[..., dj, d:dj],
     )
 
 
-def _terms_from_square_root(
-    log_weights: np.ndarray, root: np.ndarray, n_out: int
+def _terms_from_factor(
+    log_weights: np.ndarray, low: np.ndarray, n_out: int
 ) -> _gmr.GMRTerms:
-    """GMR terms (inputs -> outputs) of mixtures given by square-root factors.
+    """GMR terms (inputs -> outputs) of the products given by their factors.
 
-    ``root`` as in :func:`_condition_square_root`; ``inv_chol_in`` holds ``R_II``,
-    a square root of the input marginal's precision, which is all GMR needs.
+    ``low`` as in :func:`_condition_factor`; ``inv_chol_in`` holds ``L_II^T``, a
+    square root of the input marginal's precision, which is all GMR needs.
     """
-    slope, offset, cond_cov, r_ii, s_i = _condition_square_root(root, n_out)
-    diag_in = np.diagonal(r_ii, axis1=-2, axis2=-1)
+    slope, offset, cond_cov, l_ii, s_i = _condition_factor(low, n_out)
+    diag_in = np.diagonal(l_ii, axis1=-2, axis2=-1)  # positive: Cholesky
     return _gmr.GMRTerms(
         log_weights=log_weights,
         mean_in=(
-            s_i / r_ii[..., 0]  # one input: a division
-            if r_ii.shape[-1] == 1
-            else np.linalg.solve(r_ii, s_i[..., None])[..., 0]
+            s_i / l_ii[..., 0]  # one input: a division
+            if l_ii.shape[-1] == 1
+            else np.linalg.solve(np.swapaxes(l_ii, -1, -2), s_i[..., None])[..., 0]
         ),
-        inv_chol_in=r_ii,
-        log_det_in=-2.0 * np.log(np.abs(diag_in)).sum(axis=-1),
+        inv_chol_in=np.swapaxes(l_ii, -1, -2),
+        log_det_in=-2.0 * np.log(diag_in).sum(axis=-1),
         slope=slope,
         offset=offset,
         cond_cov=cond_cov,
     )
 
 
-def _row_terms_from_square_root(
-    log_weights: np.ndarray, root: np.ndarray, n_out: int
+def _row_terms_from_factor(
+    log_const: np.ndarray, low: np.ndarray, n_out: int
 ) -> _gmr.RowTerms:
-    """The one-query GMR terms straight from ``root`` (K, Dj, Dj + 1).
+    """The one-query GMR terms straight from ``low`` (K, Dj + 1, Dj + 1).
 
-    The whitened input means ``R_II mu_I`` are ``s_I`` itself: no solve.
+    ``log_const`` is ``log pi_i - n_in log(2 pi) / 2``; the whitened input means
+    ``L_II^T mu_I`` are ``s_I`` itself: no solve.
     """
-    slope, offset, cond_cov, r_ii, s_i = _condition_square_root(root, n_out)
+    slope, offset, cond_cov, l_ii, s_i = _condition_factor(low, n_out)
     k, q = s_i.shape
-    diag_in = np.abs(np.diagonal(r_ii, axis1=-2, axis2=-1))
+    diag_in = np.diagonal(l_ii, axis1=-2, axis2=-1)
     return _gmr.pack_row_terms(
-        whiten=r_ii.reshape(k * q, q),
+        whiten=np.swapaxes(l_ii, -1, -2).reshape(k * q, q),
         whitened_mean=s_i.reshape(-1),
-        log_const=log_weights + np.log(diag_in).sum(-1) - 0.5 * q * _gauss.LOG_2PI,
+        log_const=log_const + np.log(diag_in).sum(-1),
         slope=slope.reshape(k * n_out, q),
         offset=offset.reshape(-1),
         cond_cov=cond_cov.reshape(k, n_out * n_out),
@@ -445,22 +459,51 @@ class TPGMM(BaseMixture):
     def _set_state(self, state: dict) -> None:
         for key, value in state.items():
             setattr(self, key, value)
-        # Whitening U_kj^T of every frame Gaussian (Lambda = U U^T) as a block
-        # diagonal, and the whitened means U_kj^T mu_kj, for eq. 6.0.5-6.0.7.
+        with np.errstate(divide="ignore"):
+            self._log_weights_ = np.log(self.weights_)
+        self._row_log_const_ = (
+            self._log_weights_ - 0.5 * self.n_features_in_ * _gauss.LOG_2PI
+        )
+        self._situation_map_ = self._situation_map()
+
+    def _situation_map(self) -> tuple[np.ndarray, np.ndarray]:
+        """The stacked systems of :meth:`_factor` as an affine map of the frames.
+
+        Every component's stacked system ``[U^T M, U^T (mu + c)]`` (module notes),
+        with a guard row below, is linear in the entries ``h`` of the top rows
+        ``[A_j^{-1}, -A_j^{-1} b_j]`` of the inverse frames: ``stacked = h @ T +
+        c0``. ``T`` has shape (P * D * (D+1), K * (P * Dj + 1) * (Dj + 1)).
+        """
         k, p, dj = self.means_.shape
+        d = self.n_outputs_
+        q = dj - d
+        rows = p * dj + 1
+        # White: U_kj^T on the diagonal blocks; the guard row stays zero.
         u_t = np.swapaxes(self.precisions_cholesky_, -1, -2)
         white = np.zeros((k, p, dj, p, dj))
         frame = np.arange(p)
         white[:, frame, :, frame, :] = np.swapaxes(u_t, 0, 1)
-        self._white_ = white.reshape(k, p * dj, p * dj)
-        self._white_mean_ = np.einsum("kpij,kpj->kpi", u_t, self.means_).reshape(k, -1)
-        with np.errstate(divide="ignore"):
-            self._log_weights_ = np.log(self.weights_)
-        # The constant part of every situation's design matrix: the inputs pass
-        # through the frames unchanged (see _square_root).
-        q = self.n_features_in_
-        self._design_ = np.zeros((p, dj, dj + 1))
-        self._design_[:, :q, dj - q : dj] = np.eye(q)
+        white = np.concatenate(
+            [white.reshape(k, p * dj, p * dj), np.zeros((k, 1, p * dj))], axis=1
+        )
+        # Constant design: the inputs pass through every frame unchanged.
+        design = np.zeros((p, dj, dj + 1))
+        design[:, :q, d:dj] = np.eye(q)
+        const = white @ design.reshape(p * dj, dj + 1)  # (K, rows, Dj + 1)
+        const[:, :-1, dj] += np.einsum("kpij,kpj->kpi", u_t, self.means_).reshape(k, -1)
+        const[:, -1, dj] = _PIVOT_GUARD
+        # Entry (j, a, b) of h lands in row q + a of frame j's block, in column b
+        # for b < D (A^{-1}); -A^{-1} b enters the last column with a minus sign,
+        # as U^T c with c = A^{-1} b.
+        basis = np.zeros((p, d, d + 1, p, dj, dj + 1))
+        for j in range(p):
+            for a in range(d):
+                for b in range(d):
+                    basis[j, a, b, j, q + a, b] = 1.0
+                basis[j, a, d, j, q + a, dj] = -1.0
+        basis = basis.reshape(p * d * (d + 1), 1, p * dj, dj + 1)
+        linear = (white @ basis).reshape(p * d * (d + 1), k * rows * (dj + 1))
+        return linear, const.reshape(-1)
 
     def _after_fit(self) -> None:
         """The engine's GMR terms serve ``frames=None``, i.e. one-frame models."""
@@ -501,58 +544,49 @@ class TPGMM(BaseMixture):
             frames, n_samples=n_queries, n_frames=self.n_frames_, n_dims=self.n_outputs_
         )
 
-    def _square_root(self, frames, inverse) -> np.ndarray:
-        """``[R, s]`` of every component's product, (..., K, Dj, Dj + 1).
+    def _factor(self, frames, inverse) -> np.ndarray:
+        """Cholesky factors of every component's product, (..., K, Dj+1, Dj+1).
 
         Eq. 6.0.5-6.0.7 as a least-squares problem: the product's exponent is
         ``sum_j |U_kj^T (M_j g - mu_kj - c_j)|^2`` for the global variable ``g =
         [y, x]`` (outputs first), with ``M_j`` mapping ``g`` to frame j's local
         ``[x, A_j^{-1} y]`` and ``c_j = [0, A_j^{-1} b_j]``. With ``B = [U^T M,
-        U^T (mu + c)]`` stacked over the frames, ``B^T B = [[Lambda, xi], [xi^T,
-        rho]]`` holds the summed precision ``Lambda = sum_j M_j^T Lambda_kj M_j``
-        (eq. 6.0.6 inverted) and information ``xi = sum_j M_j^T Lambda_kj (mu_kj
-        + c_j)`` (eq. 6.0.7), and its Cholesky factor ``L`` gives ``[R, s]`` as the
-        first ``Dj`` rows of ``L^T``: ``Lambda = R^T R``, ``xi = R^T s``. The last
-        pivot does not enter ``R`` or ``s``; ``rho`` is doubled and raised by one so
-        that it stays positive when the frames agree exactly (one frame).
-        ``...`` is the query axis of per-query frames.
+        U^T (mu + c)]`` stacked over the frames (:meth:`_situation_map`), ``B^T B
+        = [[Lambda, xi], [xi^T, rho]]`` holds the summed precision ``Lambda =
+        sum_j M_j^T Lambda_kj M_j`` (eq. 6.0.6 inverted) and information ``xi =
+        sum_j M_j^T Lambda_kj (mu_kj + c_j)`` (eq. 6.0.7); its Cholesky factor is
+        what :func:`_condition_factor` reads. ``...`` is the query axis of
+        per-query frames.
         """
-        q, d, p = self.n_features_in_, self.n_outputs_, self.n_frames_
-        dj = q + d
+        d, dj = self.n_outputs_, self._n_joint
         lead = frames.shape[:-3]
-        design = np.empty(lead + self._design_.shape)
-        design[...] = self._design_
-        # [A^{-1}, -A^{-1} b] is the top of the inverse frame: the design's last
-        # column holds -c, hence the sign flip when adding the whitened means.
-        design[..., q:, :d] = inverse[..., :d, :d]
-        design[..., q:, dj] = inverse[..., :d, d]
-        stacked = self._white_ @ design.reshape(lead + (1, p * dj, dj + 1))
-        np.subtract(self._white_mean_, stacked[..., dj], out=stacked[..., dj])
+        linear, const = self._situation_map_
+        h = inverse[..., :d, :].reshape(lead + (-1,))
+        stacked = (h @ linear + const).reshape(lead + (self.n_components, -1, dj + 1))
         gram = np.swapaxes(stacked, -1, -2) @ stacked
-        gram[..., dj, dj] = 2.0 * gram[..., dj, dj] + 1.0
         try:
-            low = np.linalg.cholesky(gram)
+            return np.linalg.cholesky(gram)
         except np.linalg.LinAlgError:
             raise ValueError(
                 "the product of the transformed frame Gaussians is degenerate; "
                 "check the frames for extreme scales."
             ) from None
-        return np.swapaxes(low, -1, -2)[..., :dj, :]
 
     def _situation_terms(self, frames, inverse) -> _gmr.GMRTerms:
-        root = self._square_root(frames, inverse)
-        log_w = np.broadcast_to(self._log_weights_, root.shape[:-2])
-        return _terms_from_square_root(log_w, root, self.n_outputs_)
+        low = self._factor(frames, inverse)
+        log_w = np.broadcast_to(self._log_weights_, low.shape[:-2])
+        return _terms_from_factor(log_w, low, self.n_outputs_)
 
     def _situation_mixture(self, frames):
         """Weights (K,), means (K, Dj) and covariances (K, Dj, Dj) of a situation,
         over ``[x, y]``."""
         frames, inverse = self._check_frames(frames, None)
-        root = self._square_root(frames, inverse)
+        low = self._factor(frames, inverse)
         q, d = self.n_features_in_, self.n_outputs_
-        inv_r = np.linalg.inv(root[..., :, :-1])  # upper triangular
-        mean = np.einsum("...ij,...j->...i", inv_r, root[..., -1])
-        cov = inv_r @ np.swapaxes(inv_r, -1, -2)
+        inv_l = np.linalg.inv(low[..., :-1, :-1])  # lower triangular
+        # Lambda = L L^T, xi = L s: mean = L^{-T} s, covariance L^{-T} L^{-1}.
+        mean = np.einsum("...ji,...j->...i", inv_l, low[..., -1, :-1])
+        cov = np.swapaxes(inv_l, -1, -2) @ inv_l
         order = np.r_[d : d + q, 0:d]  # back to [x, y]
         cov = _gauss.symmetrize(cov[..., order[:, None], order])
         return self.weights_, mean[..., order], cov
@@ -631,7 +665,7 @@ class TPGMM(BaseMixture):
         cov : ndarray of shape (N, D, D)
             Only when ``return_cov`` is True.
         """
-        if not hasattr(self, "_white_"):
+        if not hasattr(self, "_situation_map_"):
             check_is_fitted(self)
         self._require_outputs()
         X = fast_rows(self, X, self.n_features_in_)
@@ -642,9 +676,9 @@ class TPGMM(BaseMixture):
             else:
                 mean, cov = _gmr.moments(self._gmr_terms_, X, return_cov)
         elif n == 1:  # the online lane: one control tick
-            root = self._square_root(*self._check_frames(frames, 1))
-            rows = _row_terms_from_square_root(
-                self._log_weights_, root.reshape(root.shape[-3:]), self.n_outputs_
+            low = self._factor(*self._check_frames(frames, 1))
+            rows = _row_terms_from_factor(
+                self._row_log_const_, low.reshape(low.shape[-3:]), self.n_outputs_
             )
             mean, cov = _gmr.moments_row(rows, X[0])
         else:
