@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    python benchmarks/bench_tpgmm.py [--repeat R]
+    python benchmarks/bench_tpgmm.py [--repeat R] [--blas-threads T]
 
 Data: ``make_tp_demonstrations``, 10 demonstrations x 200 steps, 2 frames, 2-D
 outputs + time; K=5. Every comparison runs both sides in this one process,
@@ -35,6 +35,7 @@ import warnings
 import numpy as np
 from _timing import blas_line, interleaved, median, spread
 from scipy.spatial.distance import cdist
+from threadpoolctl import threadpool_limits
 
 from skpbd.alignment import dtw_align, dtw_path
 from skpbd.control import LQRImpedance
@@ -226,7 +227,15 @@ def bench_dtw(data, repeat):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument(
+        "--blas-threads",
+        type=int,
+        default=None,
+        help="limit BLAS threads (steadier figures on a loaded machine)",
+    )
     args = parser.parse_args(argv)
+    if args.blas_threads is not None:
+        threadpool_limits(args.blas_threads, user_api="blas")
     print(blas_line())
     data = make_tp_demonstrations(n_demos=10, n_steps=200, random_state=0)
     local = project(data.y, data.frames)
