@@ -16,10 +16,10 @@ Implementation notes (measured, 2-D trajectories of 200 steps, 2-core machine; s
   sequential in both axes, but one row is a min-plus scan: with ``m_j = c[i, j] +
   min(D[i-1, j-1], D[i-1, j])`` and ``S_j = sum_{l <= j} c[i, l]``,
   ``D[i, j] = S_j + min_{k <= j} (m_k - S_k)``, one ``cumsum`` and one
-  ``minimum.accumulate``. The Python loop then runs over rows only: about 6x
-  faster than the scalar double loop at 200 x 200 and 18x at 1000 x 1000, and 3-4x
-  faster than vectorizing along anti-diagonals (whose fancy indexing costs more
-  than it saves).
+  ``minimum.accumulate``. The Python loop then runs over rows only: the
+  accumulation is about 6x faster than the scalar double loop (on lists) at
+  200 x 200 and 18x at 1000 x 1000, and 1.4-4x faster than vectorizing along
+  anti-diagonals (whose indexing costs more than it saves).
 """
 
 from __future__ import annotations
