@@ -454,3 +454,25 @@ def test_warm_start_needs_the_same_shapes(task_data):
         tp = TPGMM(n_components=2, warm_start=True, max_iter=2).fit(X, local)
     with pytest.raises(ValueError, match="warm_start=True needs data"):
         tp.fit(X, local[:, :1])
+
+
+def test_end_to_end_pipeline(tmp_path, capsys):
+    """Report §7 on a small task: DTW -> TPGMM -> LQR beats a plain GMM.
+
+    Measured: median reproduction error over 10 new situations 0.17 (TPGMM,
+    K=6 by BIC) against 0.33 (GMM on global coordinates); asserted: below 0.7x.
+    """
+    from skpbd._tp_demo import main, run, save_figure
+
+    result = run(n_demos=8, n_steps=100, components=range(4, 7), n_situations=10)
+    tp = np.median([r.error for r in result.tp])
+    plain = np.median([r.error for r in result.plain])
+    assert tp < 0.7 * plain
+    assert result.tpgmm.n_components == result.components[np.argmin(result.bic)]
+    path = tmp_path / "demo.png"
+    save_figure(result, path)
+    assert path.stat().st_size > 0
+    assert main(["--out", str(tmp_path / "main.png")]) == 0
+    out = capsys.readouterr().out
+    assert "TPGMM     reproduction" in out and "plain GMM reproduction" in out
+    assert (tmp_path / "main.png").stat().st_size > 0
