@@ -8,7 +8,7 @@ import numpy as np
 
 from .. import _gauss
 from .._validation import check_array_finite, check_choice, check_real
-from ._em import BaseMixture
+from ._em import BaseMixture, _exp_normalize_columns
 
 COVARIANCE_TYPES = ("full", "diag", "tied", "spherical")
 
@@ -17,28 +17,39 @@ COVARIANCE_TYPES = ("full", "diag", "tied", "spherical")
 # lose more than ~1e-10 relative accuracy to cancellation; such components are
 # recomputed from explicitly centred data.
 _CANCELLATION_LIMIT = 1e6
+# Elements of one E-step block (1 MiB of float64).
+_BLOCK_ELEMENTS = 2**17
 
 
 class _CenteredData:
     """Training or query data centred on its mean, with lazily built statistics.
 
     Centring makes the one-pass second moments of the M-step and the expanded
-    quadratic forms of the E-step accurate; the shift is undone in the means.
+    products of the E-step accurate; the shift is undone in the means.
+
+    Attributes
+    ----------
+    Z : ndarray of shape (N, D)
+    shift : ndarray of shape (D,)
+    augmented_t : ndarray of shape (D + 1, N)
+        ``(Z - shift)^T`` with a last row of ones (for the E-step product),
+        C-contiguous, built in one pass.
+    centered : ndarray of shape (N, D)
+        ``Z - shift``, a view of ``augmented_t``.
     """
 
     def __init__(self, Z: np.ndarray):
+        n, d = Z.shape
         self.Z = Z
         self.shift = Z.mean(axis=0)
-        self.centered = Z - self.shift
+        self.augmented_t = np.empty((d + 1, n))
+        np.subtract(Z.T, self.shift[:, None], out=self.augmented_t[:d])
+        self.augmented_t[d] = 1.0
+        self.centered = self.augmented_t[:d].T
 
     @cached_property
     def upper(self) -> tuple[np.ndarray, np.ndarray]:
         return np.triu_indices(self.Z.shape[1])
-
-    @cached_property
-    def centered_t(self) -> np.ndarray:
-        """The centred data with the sample axis last, (D, N), C-contiguous."""
-        return np.ascontiguousarray(self.centered.T)
 
     @cached_property
     def squares(self) -> np.ndarray:
@@ -264,30 +275,66 @@ class GMM(BaseMixture):
         self.precisions_cholesky_ = np.ascontiguousarray(factor)
         self.precisions_ = precisions
 
-    def _weighted_log_prob(self, data):
-        """``log pi_k + log N(z | mu_k, Sigma_k)``, (N, K) (eq. 2.0.3, 2.0.5).
+    def _blocks(self, data):
+        """Yield ``(columns, log pi_k + log N(z | mu_k, Sigma_k))`` block by block.
 
-        All K Mahalanobis distances come from one matrix product,
-        ``U_k^T (z - c) - U_k^T (mu_k - c)`` for the centred data, computed with
-        the sample axis last; the (N, K) result is a Fortran-ordered view, so the
-        engine's reductions over components run along contiguous memory.
+        All K Mahalanobis distances of a block come from one matrix product,
+        ``[U_k^T, -U_k^T (mu_k - c)] [z - c; 1]`` on the centred data (eq. 2.0.3),
+        with the sample axis last: each yielded array is (K, block), fresh, and
+        small enough to stay in cache while the caller normalizes it. The
+        E-step is memory-bound, and the peak memory stays O(N K).
         """
-        z_t = data.centered_t
-        d, n = z_t.shape
+        z_aug = data.augmented_t
+        d, n = z_aug.shape[0] - 1, z_aug.shape[1]
         k = self.n_components
         u = self.precisions_cholesky_
-        u_all = np.swapaxes(u, -1, -2).reshape(k * d, d)
-        proj = u_all @ z_t  # (K * D, N)
-        proj -= np.einsum("kd,kde->ke", self.means_ - data.shift, u).reshape(-1, 1)
-        np.square(proj, out=proj)
-        maha = np.add.reduce(proj.reshape(k, d, n), axis=1)
+        # Rows U_k^T / sqrt(2) and a last column -U_k^T (mu_k - c) / sqrt(2), so
+        # the squares sum to half the Mahalanobis distances.
+        u_aug = np.empty((k * d, d + 1))
+        u_aug[:, :d] = np.swapaxes(u, -1, -2).reshape(k * d, d)
+        u_aug[:, d] = -np.einsum("kd,kde->ke", self.means_ - data.shift, u).ravel()
+        u_aug *= np.sqrt(0.5)
         log_det_prec = 2.0 * np.log(np.abs(np.diagonal(u, axis1=1, axis2=2))).sum(1)
         with np.errstate(divide="ignore"):
             log_w = np.log(self.weights_)
-        const = log_w + 0.5 * (log_det_prec - d * _gauss.LOG_2PI)
-        maha *= -0.5
-        maha += const[:, None]
-        return maha.T
+        const = (log_w + 0.5 * (log_det_prec - d * _gauss.LOG_2PI))[:, None]
+        step = max(256, _BLOCK_ELEMENTS // (k * d))
+        for start in range(0, n, step):
+            cols = slice(start, start + step)
+            proj = u_aug @ z_aug[:, cols]
+            np.square(proj, out=proj)
+            half_maha = np.add.reduce(proj.reshape(k, d, -1), axis=1)
+            yield cols, np.subtract(const, half_maha, out=half_maha)
+
+    def _weighted_log_prob(self, data):
+        """``log pi_k + log N(z | mu_k, Sigma_k)``, (N, K) (eq. 2.0.5).
+
+        A Fortran-ordered view of the (K, N) blocks, so that reductions over
+        components run along contiguous memory.
+        """
+        out = np.empty((self.n_components, data.Z.shape[0]))
+        for cols, block in self._blocks(data):
+            out[:, cols] = block
+        return out.T
+
+    def _log_likelihood(self, data) -> np.ndarray:
+        """``log p(z)`` (eq. 2.0.2), normalized block by block while in cache."""
+        out = np.empty(data.Z.shape[0])
+        for cols, block in self._blocks(data):
+            total, peak = _exp_normalize_columns(block)
+            out[cols] = np.log(total) + peak
+        return out
+
+    def _e_step(self, data) -> tuple[np.ndarray, np.ndarray]:
+        """Log-normalizer and responsibilities (eq. 2.0.5), block by block."""
+        n = data.Z.shape[0]
+        log_norm = np.empty(n)
+        resp = np.empty((self.n_components, n))
+        for cols, block in self._blocks(data):
+            total, peak = _exp_normalize_columns(block)
+            log_norm[cols] = np.log(total) + peak
+            np.divide(block, total, out=resp[:, cols])
+        return log_norm, resp.T
 
     def _n_parameters(self) -> int:
         k, d = self.n_components, self._n_joint

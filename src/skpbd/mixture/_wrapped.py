@@ -11,7 +11,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from .. import _gauss
 from .._validation import check_int
-from ._em import ConditionalMixture
+from ._em import BaseMixture, ConditionalMixture
 from ._gmm import GMM
 from ._wrapped_density import (
     _EPS_NK,
@@ -227,6 +227,18 @@ n_outputs_
         self.weights_ = weights
         self.means_ = means
         self._set_covariances(cov)
+
+    def _e_step(self, data):
+        # The lattice axis takes the engine's generic normalization over offsets
+        # and components together; without periodic columns, GMM's blocked one.
+        if not self._periodic:
+            return super()._e_step(data)
+        return BaseMixture._e_step(self, data)
+
+    def _log_likelihood(self, data) -> np.ndarray:
+        if not self._periodic:
+            return super()._log_likelihood(data)
+        return BaseMixture._log_likelihood(self, data)
 
     def _weighted_log_prob(self, data):
         """Summands of eq. 2.3.3-2.3.4, shape (N, M, K) (or (N, K) if not periodic)."""
