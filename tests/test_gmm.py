@@ -305,3 +305,25 @@ def test_transform_rows_and_set_output():
     assert names == ["px", "py", "cov_px_px", "cov_px_py", "cov_py_px", "cov_py_py"]
     frame = gmm.set_output(transform="pandas").transform(t[:7])
     assert list(frame.columns) == names
+
+
+def test_from_parameters_equals_the_fitted_model():
+    X = blobs(n=300)
+    fitted = GMM(3, random_state=0).fit(X[:, :1], X[:, 1:])
+    built = GMM.from_parameters(
+        fitted.weights_, fitted.means_, fitted.covariances_, n_features_in=1
+    )
+    np.testing.assert_allclose(
+        built.predict(X[:9, :1]), fitted.predict(X[:9, :1]), rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        built.score(X[:, :1], X[:, 1:]), fitted.score(X[:, :1], X[:, 1:]), rtol=1e-12
+    )
+    density = GMM.from_parameters(fitted.weights_, fitted.means_, fitted.covariances_)
+    np.testing.assert_allclose(
+        density.score_samples(X), fitted.score_samples(X[:, :1], X[:, 1:]), rtol=1e-12
+    )
+    with pytest.raises(ValueError, match="positive definite"):
+        GMM.from_parameters([1.0], [[0.0, 0.0]], [[[1.0, 2.0], [2.0, 1.0]]])
+    with pytest.raises(ValueError, match="n_features_in"):
+        GMM.from_parameters([1.0], [[0.0]], [[[1.0]]], n_features_in=2)

@@ -431,11 +431,6 @@ def test_pipeline_routes_frames_to_lqr(task_data):
     )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the engine's warm-start check assumes means_ of shape (K, D); TPGMM's "
-    "are (K, P, Dj) (reported to the lead)",
-)
 def test_warm_start_continues(task_data):
     X, local = task_data.X, task_data.local
     with pytest.warns(ConvergenceWarning):
@@ -452,7 +447,7 @@ def test_warm_start_needs_the_same_shapes(task_data):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         tp = TPGMM(n_components=2, warm_start=True, max_iter=2).fit(X, local)
-    with pytest.raises(ValueError, match="warm_start=True needs data"):
+    with pytest.raises(ValueError, match="warm_start=True resumes"):
         tp.fit(X, local[:, :1])
 
 

@@ -208,27 +208,24 @@ def moments(
     mean : ndarray of shape (N, D_out)
     cov : ndarray of shape (N, D_out, D_out) or None
     """
+    if not _per_query(terms):
+        return moments_batch(row_terms(terms), x_in, return_cov)
     log_h, _ = _normalize_t(_log_joint_t(terms, x_in))
     h = np.exp(log_h)  # (K, N)
     mu = _component_means_t(terms, x_in)  # (K, D_out, N)
     k, d_out, n = mu.shape
-    mean = np.add.reduce(h[:, None, :] * mu, axis=0)  # (D_out, N)
+    mean = np.einsum("kn,kon->on", h, mu)
     if not return_cov:
         return mean.T, None
-    cond_cov = terms.cond_cov
-    if cond_cov.ndim == 3:
-        within = cond_cov.reshape(k, d_out * d_out).T @ h  # (D_out^2, N)
-    else:
-        within = np.einsum("kn,nkq->qn", h, cond_cov.reshape(n, k, d_out * d_out))
+    within = np.einsum("kn,nkq->qn", h, terms.cond_cov.reshape(n, k, d_out * d_out))
     dev = mu - mean
-    weighted = dev * h[:, None, :]
-    between = np.add.reduce(weighted[:, :, None, :] * dev[:, None, :, :], axis=0)
+    between = np.einsum("kin,kjn->ijn", dev * h[:, None, :], dev)
     cov = within.reshape(d_out, d_out, n) + between
     return mean.T, np.ascontiguousarray(_gauss.symmetrize(np.moveaxis(cov, -1, 0)))
 
 
 class RowTerms(NamedTuple):
-    """GMR terms flattened for one query at a time (the online fast lane).
+    """GMR terms stacked for one matrix product per query or block of queries.
 
     Attributes
     ----------
@@ -243,6 +240,13 @@ class RowTerms(NamedTuple):
     cond_cov : ndarray of shape (K, D_out * D_out)
     n_whitened : int
         ``K * D_in``, where the means start in ``stacked``.
+    reference : ndarray of shape (D_out,)
+        A typical output (the average component mean), subtracted before the
+        moments are accumulated so that they stay small.
+    poly : ndarray of shape (K, F * (D_out + D_out**2))
+        Coefficients of the first and second moments about ``reference`` as
+        polynomials in the query (see :func:`moments_batch`), ``F = 1 + D_in +
+        D_in (D_in + 1) / 2`` monomials.
     """
 
     stacked: np.ndarray
@@ -250,6 +254,49 @@ class RowTerms(NamedTuple):
     log_const: np.ndarray
     cond_cov: np.ndarray
     n_whitened: int
+    reference: np.ndarray
+    poly: np.ndarray
+
+
+def _monomials(x: np.ndarray) -> np.ndarray:
+    """``[1, x_i, x_i x_j (i <= j)]`` per query: (F, B) for x of shape (D_in, B)."""
+    i, j = np.triu_indices(x.shape[0])
+    return np.vstack([np.ones((1, x.shape[1])), x, x[i] * x[j]])
+
+
+def _moment_polynomials(slope, offset, cond_cov) -> np.ndarray:
+    """Coefficients of ``mu_i(x) - c`` and ``S_i + (mu_i(x) - c)(mu_i(x) - c)^T``.
+
+    With ``mu_i(x) = A_i x + b'_i`` (eq. 3.0.3, ``b'_i = b_i - c``), both are
+    polynomials in ``x`` of degree 1 and 2: the constant term is
+    ``[b'_i, S_i + b'_i b'_i^T]``, the term in ``x_p`` is
+    ``[a_p, a_p b'^T + b' a_p^T]`` (``a_p`` the p-th column of ``A_i``), and the
+    term in ``x_p x_q`` is ``[0, a_p a_q^T + a_q a_p^T]`` (``a_p a_p^T`` when
+    p = q).
+
+    Returns
+    -------
+    ndarray of shape (K, F * (D_out + D_out**2))
+    """
+    k, d_out, d_in = slope.shape
+    e = d_out + d_out * d_out
+    p_idx, q_idx = np.triu_indices(d_in)
+    coef = np.zeros((k, 1 + d_in + len(p_idx), e))
+    outer = offset[:, :, None] * offset[:, None, :]
+    coef[:, 0, :d_out] = offset
+    coef[:, 0, d_out:] = (cond_cov.reshape(k, d_out, d_out) + outer).reshape(k, -1)
+    for p in range(d_in):
+        a = slope[:, :, p]
+        cross = a[:, :, None] * offset[:, None, :]
+        coef[:, 1 + p, :d_out] = a
+        coef[:, 1 + p, d_out:] = (cross + np.swapaxes(cross, 1, 2)).reshape(k, -1)
+    for f, (p, q) in enumerate(zip(p_idx, q_idx, strict=True)):
+        ap, aq = slope[:, :, p], slope[:, :, q]
+        pair = ap[:, :, None] * aq[:, None, :]
+        if p != q:
+            pair = pair + np.swapaxes(pair, 1, 2)
+        coef[:, 1 + d_in + f, d_out:] = pair.reshape(k, -1)
+    return coef.reshape(k, -1)
 
 
 def pack_row_terms(
@@ -266,8 +313,8 @@ def pack_row_terms(
     Parameters
     ----------
     whiten : ndarray of shape (K * D_in, D_in)
-        Stacked ``L_i^{-1}`` (any factor ``W_i`` with ``W_i^T W_i`` the input
-        precision).
+        Stacked ``W_i``, any invertible factor with ``W_i^T W_i`` the input
+        precision (``L_i^{-1}`` for the Cholesky factor ``L_i``).
     whitened_mean : ndarray of shape (K * D_in,)
         Stacked ``W_i mu_i^I``.
     log_const : ndarray of shape (K,)
@@ -276,6 +323,15 @@ def pack_row_terms(
     offset : ndarray of shape (K * D_out,)
     cond_cov : ndarray of shape (K, D_out * D_out)
     """
+    k = log_const.shape[0]
+    d_in = whiten.shape[1]
+    d_out = slope.shape[0] // k
+    a = slope.reshape(k, d_out, d_in)
+    b = offset.reshape(k, d_out)
+    mean_in = np.linalg.solve(
+        whiten.reshape(k, d_in, d_in), whitened_mean.reshape(k, d_in, 1)
+    )[..., 0]
+    reference = (np.einsum("koi,ki->ko", a, mean_in) + b).mean(axis=0)
     half = np.sqrt(0.5)
     return RowTerms(
         stacked=np.vstack([whiten * half, slope]),
@@ -283,11 +339,13 @@ def pack_row_terms(
         log_const=log_const,
         cond_cov=cond_cov,
         n_whitened=whiten.shape[0],
+        reference=reference,
+        poly=_moment_polynomials(a, b - reference, cond_cov),
     )
 
 
 def row_terms(terms: GMRTerms) -> RowTerms:
-    """Flatten mixture-level GMR terms for :func:`moments_row`."""
+    """Stack mixture-level GMR terms for :func:`moments_batch` / :func:`moments_row`."""
     k, d_out, d_in = terms.slope.shape
     return pack_row_terms(
         whiten=terms.inv_chol_in.reshape(k * d_in, d_in),
@@ -297,6 +355,102 @@ def row_terms(terms: GMRTerms) -> RowTerms:
         offset=terms.offset.ravel(),
         cond_cov=terms.cond_cov.reshape(k, d_out * d_out),
     )
+
+
+# Elements of the (K * (D_in + D_out), block) arrays of one block of queries.
+_BLOCK_ELEMENTS = 2**16
+# Above this ratio of |mean - reference|^2 to the trace of the covariance, the
+# moment polynomials could lose more than ~1e-10 relative accuracy to
+# cancellation; such queries are recomputed in the centred form.
+_CANCELLATION_LIMIT = 1e5
+
+
+def moments_batch(
+    rt: RowTerms, x_in: np.ndarray, return_cov: bool = True
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`moments` for a batch of queries, in cache-sized blocks.
+
+    Per block, one matrix product gives the whitened inputs and the component
+    means (eq. 3.0.3), and the weights are normalized in the log domain
+    (eq. 3.0.5). Because every component mean is affine in the query, the sums
+    ``sum_i h_i (mu_i - c)`` and ``sum_i h_i (S_i + (mu_i - c)(mu_i - c)^T)``
+    are polynomials in ``x`` whose coefficients are weighted by ``h``: one more
+    matrix product (weights times :attr:`RowTerms.poly`) and a contraction with
+    the monomials of ``x`` give the mean (eq. 3.0.8) and the covariance (eq.
+    3.0.14, about the reference ``c``). Where the covariance is small against
+    the squared distance of the mean from ``c`` (cancellation), the query is
+    recomputed in the centred form ``sum_i h_i (S_i + d_i d_i^T)``,
+    ``d_i = mu_i - mean``.
+
+    Parameters
+    ----------
+    rt : RowTerms
+    x_in : ndarray of shape (N, D_in)
+    return_cov : bool, default=True
+
+    Returns
+    -------
+    mean : ndarray of shape (N, D_out)
+    cov : ndarray of shape (N, D_out, D_out) or None
+    """
+    n, d_in = x_in.shape
+    k = rt.log_const.shape[0]
+    nw = rt.n_whitened
+    d_out = rt.reference.shape[0]
+    coef = np.hstack([rt.stacked, rt.stacked_offset[:, None]])
+    x_t = np.empty((d_in + 1, n))
+    x_t[:d_in] = x_in.T
+    x_t[d_in] = 1.0
+    log_const = rt.log_const[:, None]
+    mean_out = np.empty((n, d_out))
+    cov_out = np.empty((n, d_out, d_out)) if return_cov else None
+    n_mono = rt.poly.shape[1] // (d_out + d_out * d_out)
+    step = max(64, _BLOCK_ELEMENTS // coef.shape[0])
+    for start in range(0, n, step):
+        cols = slice(start, start + step)
+        v = coef @ x_t[:, cols]
+        z = v[:nw]
+        z *= z
+        if nw == k:  # one input column
+            log_p = np.subtract(log_const, z, out=z)
+        else:
+            log_p = log_const - z.reshape(k, d_in, -1).sum(axis=1)
+        peak = log_p.max(axis=0)
+        log_p -= peak
+        np.maximum(log_p, -700.0, out=log_p)  # exp's subnormal path is slow
+        h = np.exp(log_p, out=log_p)
+        h /= h.sum(axis=0)
+        weighted = (h.T @ rt.poly).reshape(-1, n_mono, d_out + d_out * d_out)
+        moments = np.einsum("fb,bfe->be", _monomials(x_t[:d_in, cols]), weighted)
+        d = moments[:, :d_out]
+        mean_out[cols] = d + rt.reference
+        if not return_cov:
+            continue
+        cov = moments[:, d_out:].reshape(-1, d_out, d_out)
+        cov -= d[:, :, None] * d[:, None, :]
+        cov += np.swapaxes(cov, 1, 2)
+        cov *= 0.5
+        spread = np.einsum("bii->b", cov)
+        bad = np.flatnonzero(~((d * d).sum(axis=1) < _CANCELLATION_LIMIT * spread))
+        if bad.size:
+            cov[bad] = _centred_cov(
+                h[:, bad], v[nw:].reshape(k, d_out, -1)[:, :, bad], rt
+            )
+        cov_out[cols] = cov
+    return mean_out, cov_out
+
+
+def _centred_cov(h: np.ndarray, mu: np.ndarray, rt: RowTerms) -> np.ndarray:
+    """Eq. 3.0.14 as ``sum_i h_i (S_i + d_i d_i^T)``, ``d_i = mu_i - mean``.
+
+    ``h`` (K, B) and ``mu`` (K, D_out, B); returns (B, D_out, D_out).
+    """
+    d_out = mu.shape[1]
+    mean = np.einsum("kb,kob->ob", h, mu)
+    dev = mu - mean
+    cov = np.einsum("kib,kjb->bij", dev * h[:, None, :], dev)
+    cov += (h.T @ rt.cond_cov).reshape(-1, d_out, d_out)
+    return _gauss.symmetrize(cov)
 
 
 def moments_row(rt: RowTerms, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

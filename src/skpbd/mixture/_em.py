@@ -151,14 +151,18 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
     def _init_from_resp(self, data, resp) -> None:
         self._m_step(data, resp)
 
+    def _means_shape(self) -> tuple[int, ...]:
+        """Shape of ``means_`` for the data being fitted (default (K, D))."""
+        return (self.n_components, self._n_joint)
+
     def _apply_user_init(self) -> None:
         """Override the initial parameters with ``weights_init``/``means_init``."""
-        k = self.n_components
         if self.weights_init is not None:
             self.weights_ = self._checked_weights_init()
         if self.means_init is not None:
-            d = self._n_joint
-            self.means_ = check_array_finite(self.means_init, "means_init", (k, d))
+            self.means_ = check_array_finite(
+                self.means_init, "means_init", self._means_shape()
+            )
 
     # --------------------------------------------------------------- fitting
     def _fit_data(self, X, y):
@@ -206,7 +210,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         if self.weights_init is not None:
             self._checked_weights_init()
         if self.means_init is not None:
-            check_array_finite(self.means_init, "means_init", (k, self._n_joint))
+            check_array_finite(self.means_init, "means_init", self._means_shape())
 
     def _checked_weights_init(self) -> np.ndarray:
         w = check_array_finite(self.weights_init, "weights_init", (self.n_components,))
@@ -275,11 +279,11 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         self._check_model_params(Z)
         data = self._em_data(Z)
         resume = self.warm_start and hasattr(self, "converged_")
-        if resume and self.means_.shape != (self.n_components, self._n_joint):
+        if resume and self.means_.shape != self._means_shape():
             raise ValueError(
                 "warm_start=True resumes the previous fit, whose means have shape "
                 f"{self.means_.shape}; n_components and the data width now ask for "
-                f"{(self.n_components, self._n_joint)}. Set warm_start=False."
+                f"{self._means_shape()}. Set warm_start=False."
             )
         n_init = 1 if resume else self.n_init
         rng = check_random_state(self.random_state)
@@ -347,7 +351,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         if X.shape[0] == 1:
             mean, cov = _gmr.moments_row(self._gmr_row_terms_, X[0])
             return mean[None], cov[None]
-        return _gmr.moments(self._gmr_terms_, X, return_cov)
+        return _gmr.moments_batch(self._gmr_row_terms_, X, return_cov)
 
     def _input_posterior(self, X) -> np.ndarray:
         """GMR input weights ``h_i(x)`` (eq. 3.0.5), (N, K)."""

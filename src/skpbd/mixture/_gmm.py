@@ -178,6 +178,72 @@ class GMM(BaseMixture):
         self.verbose = verbose
         self.verbose_interval = verbose_interval
 
+    @classmethod
+    def from_parameters(
+        cls,
+        weights,
+        means,
+        covariances,
+        *,
+        n_features_in: int | None = None,
+        **params,
+    ) -> GMM:
+        """A fitted GMM built from known parameters, without EM.
+
+        Parameters
+        ----------
+        weights : array-like of shape (K,)
+            Non-negative, summing to one.
+        means : array-like of shape (K, D)
+        covariances : array-like of shape (K, D, D)
+            Symmetric positive definite.
+        n_features_in : int, default=None
+            If given, the first ``n_features_in`` columns are the inputs X and the
+            others the outputs y, so that ``predict`` regresses y on X (GMR); if
+            None, the model is a density over all D columns.
+        **params
+            Other constructor parameters (``reg_covar``, ``random_state``, ...).
+
+        Returns
+        -------
+        GMM
+            Ready for ``predict``, ``score``, ``sample``, ``condition``.
+        """
+        weights = check_array_finite(weights, "weights")
+        means = check_array_finite(means, "means")
+        covariances = check_array_finite(covariances, "covariances")
+        if weights.ndim != 1 or means.ndim != 2 or means.shape[0] != len(weights):
+            raise ValueError(
+                "weights must have shape (K,) and means (K, D); got "
+                f"{weights.shape} and {means.shape}."
+            )
+        k, d = means.shape
+        if covariances.shape != (k, d, d):
+            raise ValueError(
+                f"covariances must have shape {(k, d, d)}; got {covariances.shape}."
+            )
+        if (weights < 0).any() or abs(weights.sum() - 1.0) > 1e-6:
+            raise ValueError("weights must be non-negative and sum to 1.")
+        n_in = d if n_features_in is None else n_features_in
+        if not isinstance(n_in, (int, np.integer)) or not 1 <= n_in <= d:
+            raise ValueError(
+                f"n_features_in must be an integer in [1, {d}] or None; got "
+                f"{n_features_in!r}."
+            )
+        gmm = cls(n_components=k, **params)
+        total = weights.sum()
+        gmm.weights_ = weights if total == 1.0 else weights / total
+        gmm.means_ = means.copy()
+        gmm._set_covariances(_gauss.symmetrize(covariances))
+        gmm.n_features_in_ = int(n_in)
+        gmm.n_outputs_ = d - int(n_in)
+        gmm._y_ndim = 2 if gmm.n_outputs_ else 0
+        gmm._n_joint = d
+        gmm._output_names = [f"y{j}" for j in range(gmm.n_outputs_)]
+        gmm.converged_, gmm.n_iter_, gmm.lower_bound_ = True, 0, -np.inf
+        gmm._after_fit()
+        return gmm
+
     # ----------------------------------------------------------------- hooks
     def _check_model_params(self, Z):
         check_choice(self.covariance_type, "covariance_type", COVARIANCE_TYPES)

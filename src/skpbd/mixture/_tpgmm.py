@@ -369,17 +369,10 @@ class TPGMM(BaseMixture):
     def _check_model_params(self, Z):
         if self.eigenvalue_floor is not None:
             check_real(self.eigenvalue_floor, "eigenvalue_floor", low=0.0)
-        shape = (self.n_components, self.n_frames_, self._n_joint)
-        if (
-            self.warm_start
-            and hasattr(self, "converged_")
-            and (self.means_.shape != shape)
-        ):
-            raise ValueError(
-                f"warm_start=True needs data of the previous fit's shape: means of "
-                f"shape {self.means_.shape} (K, P, Dj) cannot start a fit with "
-                f"K={shape[0]}, P={shape[1]}, Dj={shape[2]}."
-            )
+
+    def _means_shape(self) -> tuple[int, ...]:
+        """One mean per component and frame: (K, P, Dj)."""
+        return (self.n_components, self.n_frames_, self._n_joint)
 
     def _m_step(self, data, resp):
         """M-step, eq. 6.0.2-6.0.4, then regularization (eq. 2.1.1-2.1.2)."""
@@ -619,9 +612,11 @@ class TPGMM(BaseMixture):
                 f"shape {np.shape(frames)}."
             )
         weights, means, covs = self._situation_mixture(frames)
-        gmm = GMM(
-            n_components=self.n_components,
-            covariance_type="full",
+        gmm = GMM.from_parameters(
+            weights,
+            means,
+            covs,
+            n_features_in=self.n_features_in_,
             reg_covar=self.reg_covar,
             eigenvalue_floor=self.eigenvalue_floor,
             max_iter=self.max_iter,
@@ -631,22 +626,10 @@ class TPGMM(BaseMixture):
             init_column=self.init_column,
             random_state=self.random_state,
         )
-        # Fitted state of a GMM, set from outside its fit (see the report to the
-        # lead: the engine would better offer a constructor from parameters).
-        gmm.weights_ = weights.copy()
-        gmm.means_ = means
-        gmm._set_covariances(covs)
-        gmm.n_features_in_ = self.n_features_in_
         if hasattr(self, "feature_names_in_"):
             gmm.feature_names_in_ = self.feature_names_in_
-        gmm.n_outputs_ = self.n_outputs_
         gmm._y_ndim = self._y_ndim
-        gmm._n_joint = self._n_joint
         gmm._output_names = list(self._output_names)
-        gmm.converged_ = self.converged_
-        gmm.n_iter_ = self.n_iter_
-        gmm.lower_bound_ = self.lower_bound_
-        gmm._after_fit()
         return gmm
 
     def predict(self, X, frames=None, return_cov: bool = False):
