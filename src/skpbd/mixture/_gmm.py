@@ -231,8 +231,7 @@ class GMM(BaseMixture):
                 f"{n_features_in!r}."
             )
         gmm = cls(n_components=k, **params)
-        total = weights.sum()
-        gmm.weights_ = weights if total == 1.0 else weights / total
+        gmm.weights_ = weights.copy()
         gmm.means_ = means.copy()
         gmm._set_covariances(_gauss.symmetrize(covariances))
         gmm.n_features_in_ = int(n_in)
