@@ -240,13 +240,9 @@ class RowTerms(NamedTuple):
     cond_cov : ndarray of shape (K, D_out * D_out)
     n_whitened : int
         ``K * D_in``, where the means start in ``stacked``.
-    reference : ndarray of shape (D_out,)
-        A typical output (the average component mean), subtracted before the
-        moments are accumulated so that they stay small.
-    poly : ndarray of shape (K, F * (D_out + D_out**2))
-        Coefficients of the first and second moments about ``reference`` as
-        polynomials in the query (see :func:`moments_batch`), ``F = 1 + D_in +
-        D_in (D_in + 1) / 2`` monomials.
+    batch : BatchTerms or None
+        The polynomial form used by :func:`moments_batch` (built on demand when
+        None).
     """
 
     stacked: np.ndarray
@@ -254,49 +250,40 @@ class RowTerms(NamedTuple):
     log_const: np.ndarray
     cond_cov: np.ndarray
     n_whitened: int
-    reference: np.ndarray
-    poly: np.ndarray
+    batch: BatchTerms | None = None
 
 
-def _monomials(x: np.ndarray) -> np.ndarray:
-    """``[1, x_i, x_i x_j (i <= j)]`` per query: (F, B) for x of shape (D_in, B)."""
-    i, j = np.triu_indices(x.shape[0])
-    return np.vstack([np.ones((1, x.shape[1])), x, x[i] * x[j]])
+class BatchTerms(NamedTuple):
+    """GMR of a batch as polynomials in the query (see :func:`moments_batch`).
 
+    With ``u = x - input_reference`` and the monomials ``phi(u) = [1, u_p,
+    u_p u_q (p <= q)]`` (F of them):
 
-def _moment_polynomials(slope, offset, cond_cov) -> np.ndarray:
-    """Coefficients of ``mu_i(x) - c`` and ``S_i + (mu_i(x) - c)(mu_i(x) - c)^T``.
-
-    With ``mu_i(x) = A_i x + b'_i`` (eq. 3.0.3, ``b'_i = b_i - c``), both are
-    polynomials in ``x`` of degree 1 and 2: the constant term is
-    ``[b'_i, S_i + b'_i b'_i^T]``, the term in ``x_p`` is
-    ``[a_p, a_p b'^T + b' a_p^T]`` (``a_p`` the p-th column of ``A_i``), and the
-    term in ``x_p x_q`` is ``[0, a_p a_q^T + a_q a_p^T]`` (``a_p a_p^T`` when
-    p = q).
-
-    Returns
-    -------
-    ndarray of shape (K, F * (D_out + D_out**2))
+    Attributes
+    ----------
+    input_reference : ndarray of shape (D_in,)
+        Average component input mean.
+    output_reference : ndarray of shape (D_out,)
+        Average component output mean.
+    log_weights : ndarray of shape (K, F)
+        ``log pi_i + log N(x | mu_i^I, Sigma_i^I) = log_weights @ phi(u)``.
+    moments_t : ndarray of shape (F * E, K)
+        With ``E = D_out + D_out (D_out + 1) / 2``: per monomial, the
+        coefficients of ``mu_i(x) - c`` and of the upper triangle of
+        ``S_i + (mu_i(x) - c)(mu_i(x) - c)^T`` (``c = output_reference``).
+    pairs_in, pairs_out : tuple of ndarray
+        Upper-triangle index pairs of the inputs (monomials) and outputs.
+    diagonal : ndarray
+        Rows of the variances among the ``E`` moments.
     """
-    k, d_out, d_in = slope.shape
-    e = d_out + d_out * d_out
-    p_idx, q_idx = np.triu_indices(d_in)
-    coef = np.zeros((k, 1 + d_in + len(p_idx), e))
-    outer = offset[:, :, None] * offset[:, None, :]
-    coef[:, 0, :d_out] = offset
-    coef[:, 0, d_out:] = (cond_cov.reshape(k, d_out, d_out) + outer).reshape(k, -1)
-    for p in range(d_in):
-        a = slope[:, :, p]
-        cross = a[:, :, None] * offset[:, None, :]
-        coef[:, 1 + p, :d_out] = a
-        coef[:, 1 + p, d_out:] = (cross + np.swapaxes(cross, 1, 2)).reshape(k, -1)
-    for f, (p, q) in enumerate(zip(p_idx, q_idx, strict=True)):
-        ap, aq = slope[:, :, p], slope[:, :, q]
-        pair = ap[:, :, None] * aq[:, None, :]
-        if p != q:
-            pair = pair + np.swapaxes(pair, 1, 2)
-        coef[:, 1 + d_in + f, d_out:] = pair.reshape(k, -1)
-    return coef.reshape(k, -1)
+
+    input_reference: np.ndarray
+    output_reference: np.ndarray
+    log_weights: np.ndarray
+    moments_t: np.ndarray
+    pairs_in: tuple[np.ndarray, np.ndarray]
+    pairs_out: tuple[np.ndarray, np.ndarray]
+    diagonal: np.ndarray
 
 
 def pack_row_terms(
@@ -323,15 +310,6 @@ def pack_row_terms(
     offset : ndarray of shape (K * D_out,)
     cond_cov : ndarray of shape (K, D_out * D_out)
     """
-    k = log_const.shape[0]
-    d_in = whiten.shape[1]
-    d_out = slope.shape[0] // k
-    a = slope.reshape(k, d_out, d_in)
-    b = offset.reshape(k, d_out)
-    mean_in = np.linalg.solve(
-        whiten.reshape(k, d_in, d_in), whitened_mean.reshape(k, d_in, 1)
-    )[..., 0]
-    reference = (np.einsum("koi,ki->ko", a, mean_in) + b).mean(axis=0)
     half = np.sqrt(0.5)
     return RowTerms(
         stacked=np.vstack([whiten * half, slope]),
@@ -339,15 +317,13 @@ def pack_row_terms(
         log_const=log_const,
         cond_cov=cond_cov,
         n_whitened=whiten.shape[0],
-        reference=reference,
-        poly=_moment_polynomials(a, b - reference, cond_cov),
     )
 
 
 def row_terms(terms: GMRTerms) -> RowTerms:
     """Stack mixture-level GMR terms for :func:`moments_batch` / :func:`moments_row`."""
     k, d_out, d_in = terms.slope.shape
-    return pack_row_terms(
+    rt = pack_row_terms(
         whiten=terms.inv_chol_in.reshape(k * d_in, d_in),
         whitened_mean=np.einsum("kij,kj->ki", terms.inv_chol_in, terms.mean_in).ravel(),
         log_const=terms.log_weights - 0.5 * (terms.log_det_in + d_in * _gauss.LOG_2PI),
@@ -355,32 +331,89 @@ def row_terms(terms: GMRTerms) -> RowTerms:
         offset=terms.offset.ravel(),
         cond_cov=terms.cond_cov.reshape(k, d_out * d_out),
     )
+    return rt._replace(batch=batch_terms(rt))
 
 
-# Elements of the (K * (D_in + D_out), block) arrays of one block of queries.
-_BLOCK_ELEMENTS = 2**16
-# Above this ratio of |mean - reference|^2 to the trace of the covariance, the
-# moment polynomials could lose more than ~1e-10 relative accuracy to
-# cancellation; such queries are recomputed in the centred form.
+def batch_terms(rt: RowTerms) -> BatchTerms:
+    """The polynomial form of the GMR terms (see :class:`BatchTerms`).
+
+    In ``u = x - x_ref``: the whitened input is ``W_i u - w_i`` with
+    ``w_i = W_i (mu_i^I - x_ref)``, so ``-|W_i u - w_i|^2 / 2`` has the constant
+    ``-|w_i|^2 / 2``, the linear terms ``(W_i^T w_i)_p`` and the quadratic terms
+    ``-(W_i^T W_i)_pq / 2`` (doubled off the diagonal); the component mean is
+    ``A_i u + b'_i`` with ``b'_i = b_i + A_i x_ref - c``, whose products are the
+    second moments (eq. 3.0.13).
+    """
+    k = rt.log_const.shape[0]
+    nw, d_in = rt.n_whitened, rt.stacked.shape[1]
+    d_out = (rt.stacked.shape[0] - nw) // k
+    half_w = rt.stacked[:nw].reshape(k, d_in, d_in)  # W_i / sqrt(2)
+    half_wm = -rt.stacked_offset[:nw].reshape(k, d_in)  # W_i mu_i / sqrt(2)
+    mean_in = np.linalg.solve(half_w, half_wm[..., None])[..., 0]
+    x_ref = mean_in.mean(axis=0)
+    a = rt.stacked[nw:].reshape(k, d_out, d_in)
+    b = rt.stacked_offset[nw:].reshape(k, d_out) + a @ x_ref
+    c = (np.einsum("koi,ki->ko", a, mean_in - x_ref) + b).mean(axis=0)
+    b = b - c
+    p, q = np.triu_indices(d_in)
+    # Log-weights (eq. 3.0.5 numerators): W / sqrt(2) already halves the squares.
+    w = half_w @ (mean_in - x_ref)[..., None]  # (K, D_in, 1)
+    gram = np.swapaxes(half_w, 1, 2) @ half_w  # (K, D_in, D_in)
+    quad = -gram[:, p, q] * np.where(p == q, 1.0, 2.0)
+    lin = 2.0 * (np.swapaxes(half_w, 1, 2) @ w)[..., 0]
+    log_w = np.hstack([(rt.log_const - (w[..., 0] ** 2).sum(1))[:, None], lin, quad])
+    # Moments (eq. 3.0.8 and 3.0.13 about c), upper triangle of the second.
+    i, j = np.triu_indices(d_out)
+    cov = rt.cond_cov.reshape(k, d_out, d_out)
+    e = d_out + len(i)
+    mom = np.zeros((k, 1 + d_in + len(p), e))
+    mom[:, 0, :d_out] = b
+    mom[:, 0, d_out:] = cov[:, i, j] + b[:, i] * b[:, j]
+    for f in range(d_in):
+        col = a[:, :, f]
+        mom[:, 1 + f, :d_out] = col
+        mom[:, 1 + f, d_out:] = col[:, i] * b[:, j] + b[:, i] * col[:, j]
+    for f, (fp, fq) in enumerate(zip(p, q, strict=True)):
+        ap, aq = a[:, :, fp], a[:, :, fq]
+        pair = ap[:, i] * aq[:, j]
+        if fp != fq:
+            pair = pair + aq[:, i] * ap[:, j]
+        mom[:, 1 + d_in + f, d_out:] = pair
+    return BatchTerms(
+        input_reference=x_ref,
+        output_reference=c,
+        log_weights=log_w,
+        moments_t=np.ascontiguousarray(mom.reshape(k, -1).T),
+        pairs_in=(p, q),
+        pairs_out=(i, j),
+        diagonal=np.flatnonzero(i == j) + d_out,
+    )
+
+
+# Queries per block: temporaries of a block stay in cache.
+_BLOCK = 1024
+# Above this ratio of |mean - c|^2 to the trace of the covariance, the moment
+# polynomials could lose more than ~1e-10 relative accuracy to cancellation; such
+# queries are recomputed in the centred form.
 _CANCELLATION_LIMIT = 1e5
 
 
 def moments_batch(
     rt: RowTerms, x_in: np.ndarray, return_cov: bool = True
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """:func:`moments` for a batch of queries, in cache-sized blocks.
+    """:func:`moments` for a batch of queries, as polynomials in the query.
 
-    Per block, one matrix product gives the whitened inputs and the component
-    means (eq. 3.0.3), and the weights are normalized in the log domain
-    (eq. 3.0.5). Because every component mean is affine in the query, the sums
-    ``sum_i h_i (mu_i - c)`` and ``sum_i h_i (S_i + (mu_i - c)(mu_i - c)^T)``
-    are polynomials in ``x`` whose coefficients are weighted by ``h``: one more
-    matrix product (weights times :attr:`RowTerms.poly`) and a contraction with
-    the monomials of ``x`` give the mean (eq. 3.0.8) and the covariance (eq.
-    3.0.14, about the reference ``c``). Where the covariance is small against
-    the squared distance of the mean from ``c`` (cancellation), the query is
-    recomputed in the centred form ``sum_i h_i (S_i + d_i d_i^T)``,
-    ``d_i = mu_i - mean``.
+    Every component's log-weight (eq. 3.0.5 before normalization) is a
+    quadratic in the query and its mean (eq. 3.0.3) is affine, so the sums
+    ``sum_i h_i (mu_i - c)`` and ``sum_i h_i (S_i + (mu_i - c)(mu_i - c)^T)`` are
+    polynomials whose coefficients are weighted by ``h`` (:class:`BatchTerms`).
+    Per block of queries: one product gives the log-weights from the monomials
+    of the query, a log-domain normalization gives ``h``, one product of ``h``
+    with the moment coefficients and a contraction with the monomials give the
+    mean (eq. 3.0.8) and the covariance (eq. 3.0.14, about ``c``). Where the
+    covariance is small against the squared distance of the mean from ``c``
+    (cancellation), the query is recomputed in the centred form
+    ``sum_i h_i (S_i + d_i d_i^T)``, ``d_i = mu_i - mean``.
 
     Parameters
     ----------
@@ -393,61 +426,65 @@ def moments_batch(
     mean : ndarray of shape (N, D_out)
     cov : ndarray of shape (N, D_out, D_out) or None
     """
+    bt = rt.batch if rt.batch is not None else batch_terms(rt)
     n, d_in = x_in.shape
-    k = rt.log_const.shape[0]
-    nw = rt.n_whitened
-    d_out = rt.reference.shape[0]
-    coef = np.hstack([rt.stacked, rt.stacked_offset[:, None]])
-    x_t = np.empty((d_in + 1, n))
-    x_t[:d_in] = x_in.T
-    x_t[d_in] = 1.0
-    log_const = rt.log_const[:, None]
+    d_out = bt.output_reference.shape[0]
+    i, j, p, q = bt.pairs_out + bt.pairs_in
+    e = d_out + len(i)
     mean_out = np.empty((n, d_out))
     cov_out = np.empty((n, d_out, d_out)) if return_cov else None
-    n_mono = rt.poly.shape[1] // (d_out + d_out * d_out)
-    step = max(64, _BLOCK_ELEMENTS // coef.shape[0])
-    for start in range(0, n, step):
-        cols = slice(start, start + step)
-        v = coef @ x_t[:, cols]
-        z = v[:nw]
-        z *= z
-        if nw == k:  # one input column
-            log_p = np.subtract(log_const, z, out=z)
-        else:
-            log_p = log_const - z.reshape(k, d_in, -1).sum(axis=1)
-        peak = log_p.max(axis=0)
-        log_p -= peak
-        np.maximum(log_p, -700.0, out=log_p)  # exp's subnormal path is slow
-        h = np.exp(log_p, out=log_p)
+    mono_buffer = np.empty((1 + d_in + len(p), min(n, _BLOCK)))
+    mono_buffer[0] = 1.0
+    for start in range(0, n, _BLOCK):
+        cols = slice(start, start + _BLOCK)
+        # Monomials [1, u_p, u_p u_q] of u = x - x_ref, (F, B); queries are the
+        # last axis of every temporary (contiguous rows).
+        mono = mono_buffer[:, : len(x_in[cols])]
+        u = mono[1 : 1 + d_in]
+        np.subtract(x_in[cols].T, bt.input_reference[:, None], out=u)
+        np.multiply(u[p], u[q], out=mono[1 + d_in :])
+        h = bt.log_weights @ mono  # (K, B)
+        peak = h.max(axis=0)
+        h -= peak
+        np.maximum(h, -700.0, out=h)  # exp's subnormal path is slow
+        np.exp(h, out=h)
         h /= h.sum(axis=0)
-        weighted = (h.T @ rt.poly).reshape(-1, n_mono, d_out + d_out * d_out)
-        moments = np.einsum("fb,bfe->be", _monomials(x_t[:d_in, cols]), weighted)
-        d = moments[:, :d_out]
-        mean_out[cols] = d + rt.reference
+        weighted = bt.moments_t @ h  # (F * E, B)
+        acc = weighted[:e]
+        for f in range(1, mono.shape[0]):
+            acc += mono[f] * weighted[f * e : (f + 1) * e]
+        d = acc[:d_out]
+        np.add(d.T, bt.output_reference, out=mean_out[cols])
         if not return_cov:
             continue
-        cov = moments[:, d_out:].reshape(-1, d_out, d_out)
-        cov -= d[:, :, None] * d[:, None, :]
-        cov += np.swapaxes(cov, 1, 2)
-        cov *= 0.5
-        spread = np.einsum("bii->b", cov)
-        bad = np.flatnonzero(~((d * d).sum(axis=1) < _CANCELLATION_LIMIT * spread))
-        if bad.size:
-            cov[bad] = _centred_cov(
-                h[:, bad], v[nw:].reshape(k, d_out, -1)[:, :, bad], rt
-            )
-        cov_out[cols] = cov
+        upper = acc[d_out:]
+        upper -= d[i] * d[j]
+        block = cov_out[cols]
+        block[:, i, j] = upper.T
+        block[:, j, i] = upper.T
+        spread = acc[bt.diagonal].sum(axis=0)
+        ok = np.einsum("ob,ob->b", d, d) < _CANCELLATION_LIMIT * spread
+        if not ok.all():
+            bad = np.flatnonzero(~ok)
+            block[bad] = _centred_cov(rt, x_in[cols][bad])
     return mean_out, cov_out
 
 
-def _centred_cov(h: np.ndarray, mu: np.ndarray, rt: RowTerms) -> np.ndarray:
+def _centred_cov(rt: RowTerms, x: np.ndarray) -> np.ndarray:
     """Eq. 3.0.14 as ``sum_i h_i (S_i + d_i d_i^T)``, ``d_i = mu_i - mean``.
 
-    ``h`` (K, B) and ``mu`` (K, D_out, B); returns (B, D_out, D_out).
+    The exact (centred) form for the queries ``x`` (B, D_in) where the
+    polynomial form would cancel; returns (B, D_out, D_out).
     """
+    k, nw = rt.log_const.shape[0], rt.n_whitened
+    v = rt.stacked @ x.T + rt.stacked_offset[:, None]
+    z = v[:nw].reshape(k, -1, x.shape[0])
+    log_p = rt.log_const[:, None] - (z * z).sum(axis=1)
+    h = np.exp(log_p - log_p.max(axis=0))
+    h /= h.sum(axis=0)
+    mu = v[nw:].reshape(k, -1, x.shape[0])  # (K, D_out, B)
     d_out = mu.shape[1]
-    mean = np.einsum("kb,kob->ob", h, mu)
-    dev = mu - mean
+    dev = mu - np.einsum("kb,kob->ob", h, mu)
     cov = np.einsum("kib,kjb->bij", dev * h[:, None, :], dev)
     cov += (h.T @ rt.cond_cov).reshape(-1, d_out, d_out)
     return _gauss.symmetrize(cov)
