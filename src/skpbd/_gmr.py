@@ -450,9 +450,16 @@ def moments_batch(
         np.exp(h, out=h)
         h /= h.sum(axis=0)
         weighted = bt.moments_t @ h  # (F * E, B)
-        acc = weighted[:e]
-        for f in range(1, mono.shape[0]):
-            acc += mono[f] * weighted[f * e : (f + 1) * e]
+        if d_in == 1:  # Horner: c0 + u (c1 + u c2), in place
+            acc = weighted[2 * e :]
+            acc *= u
+            acc += weighted[e : 2 * e]
+            acc *= u
+            acc += weighted[:e]
+        else:
+            acc = weighted[:e]
+            for f in range(1, mono.shape[0]):
+                acc += mono[f] * weighted[f * e : (f + 1) * e]
         d = acc[:d_out]
         np.add(d.T, bt.output_reference, out=mean_out[cols])
         if not return_cov:
