@@ -16,3 +16,13 @@ def test_quickstart_runs(capsys):
     assert namespace["cov"].shape == (200, 2, 2)
     assert namespace["rows"].shape == (200, 6)
     assert "n_components" in capsys.readouterr().out
+
+
+def test_task_frames_block_runs(capsys):
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    block = next(b for b in blocks if "TPGMM" in b)
+    namespace: dict = {}
+    exec(compile(block, "README task frames", "exec"), namespace)  # noqa: S102
+    assert namespace["ref"].shape == (100, 2)
+    assert namespace["gains"].damping.shape == (100, 2, 2)
+    assert "(100, 2, 2)" in capsys.readouterr().out

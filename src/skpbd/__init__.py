@@ -8,7 +8,7 @@ optional matplotlib helpers (:mod:`skpbd.plotting`).
 """
 
 from .control import AttractorTransformer, LQRImpedance
-from .mixture import GMM, MFA, WrappedGMM
+from .mixture import GMM, MFA, TPGMM, WrappedGMM
 from .model_selection import aic_scorer, bic_scorer
 
 __version__ = "0.1.0.dev0"
@@ -18,6 +18,7 @@ __all__ = [
     "MFA",
     "AttractorTransformer",
     "LQRImpedance",
+    "TPGMM",
     "WrappedGMM",
     "__version__",
     "aic_scorer",

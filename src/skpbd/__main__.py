@@ -1,6 +1,6 @@
-"""``python -m skpbd``: the end-to-end demonstration (see :mod:`skpbd._demo`)."""
+"""``python -m skpbd``: the end-to-end demonstration (see :mod:`skpbd._tp_demo`)."""
 
-from ._demo import main
+from ._tp_demo import main
 
 if __name__ == "__main__":
     raise SystemExit(main())
