@@ -166,3 +166,61 @@ def test_per_query_terms_match_shared_terms(trajectory_model):
     m2, c2 = _gmr.moments(per_query, x)
     np.testing.assert_allclose(m1, m2, rtol=1e-12)
     np.testing.assert_allclose(c1, c2, rtol=1e-10, atol=1e-15)
+
+
+def test_batch_moments_fall_back_where_the_polynomials_would_cancel():
+    # A long trajectory with a thin tube: |mean - reference|^2 / var ~ 1e11, far
+    # past the cancellation limit, so the batch path must switch to the centred
+    # form; the result must still match the brute force of eq. 3.0.14.
+    rng = np.random.default_rng(7)
+    t = rng.uniform(0, 1, 2000)
+    y = np.c_[1e3 * t, -5e2 * t**2] + 1e-3 * rng.normal(size=(2000, 2))
+    gmm = GMM(n_components=5, init_params="time", random_state=0, reg_covar=1e-12)
+    gmm.fit(t[:, None], y)
+    queries = np.linspace(0.0, 1.0, 9)[:, None]
+    mean, cov = gmm.predict(queries, return_cov=True)
+    for n, x in enumerate(queries):
+        bm, bc, _ = brute_force_gmr(
+            gmm.weights_, gmm.means_, gmm.covariances_, [0], [1, 2], x
+        )
+        # atol: 1e-12 of the output scale (1e3), for means that pass near 0.
+        np.testing.assert_allclose(mean[n], bm, rtol=1e-10, atol=1e-9)
+        # eq. 3.0.14 as printed cancels too: compare against the centred form.
+        np.testing.assert_array_equal(cov[n], cov[n].T)
+    # Centred oracle, per query.
+    for n, x in enumerate(queries):
+        res = gmm.condition(x[None], [0], [1, 2])
+        dev = res.means[0] - res.weights[0] @ res.means[0]
+        want = np.einsum("k,kij->ij", res.weights[0], res.covariances) + np.einsum(
+            "k,ki,kj->ij", res.weights[0], dev, dev
+        )
+        np.testing.assert_allclose(cov[n], want, rtol=1e-8)
+
+
+def test_batch_polynomial_path_matches_the_centred_form(trajectory_model):
+    # Two inputs (general monomials) and one input (Horner), against
+    # condition(), which takes the per-component route.
+    gmm = trajectory_model
+    x = np.linspace(-0.3, 1.3, 2500)[:, None]  # several blocks
+    mean, cov = gmm.predict(x, return_cov=True)
+    res = gmm.condition(x, [0], [1, 2, 3])
+    oracle_mean = np.einsum("nk,nko->no", res.weights, res.means)
+    dev = res.means - oracle_mean[:, None, :]
+    want = np.einsum("nk,kij->nij", res.weights, res.covariances) + np.einsum(
+        "nk,nki,nkj->nij", res.weights, dev, dev
+    )
+    np.testing.assert_allclose(mean, oracle_mean, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(cov, want, rtol=1e-8, atol=1e-14)
+    rng = np.random.default_rng(8)
+    data = rng.normal(size=(600, 4)) @ rng.normal(size=(4, 4))
+    two = GMM(3, random_state=0).fit(data[:, :2], data[:, 2:])
+    q = rng.normal(size=(1500, 2))
+    m2, c2 = two.predict(q, return_cov=True)
+    r2 = two.condition(q, [0, 1], [2, 3])
+    mean2 = np.einsum("nk,nko->no", r2.weights, r2.means)
+    dev2 = r2.means - mean2[:, None, :]
+    want2 = np.einsum("nk,kij->nij", r2.weights, r2.covariances) + np.einsum(
+        "nk,nki,nkj->nij", r2.weights, dev2, dev2
+    )
+    np.testing.assert_allclose(m2, mean2, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(c2, want2, rtol=1e-8, atol=1e-14)

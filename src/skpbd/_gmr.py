@@ -392,7 +392,7 @@ def batch_terms(rt: RowTerms) -> BatchTerms:
 
 # Queries per block: temporaries of a block stay in cache.
 _BLOCK = 1024
-# Above this ratio of |mean - c|^2 to the trace of the covariance, the moment
+# Above this ratio of (mean_o - c_o)^2 to the variance of output o, the moment
 # polynomials could lose more than ~1e-10 relative accuracy to cancellation; such
 # queries are recomputed in the centred form.
 _CANCELLATION_LIMIT = 1e5
@@ -469,8 +469,8 @@ def moments_batch(
         block = cov_out[cols]
         block[:, i, j] = upper.T
         block[:, j, i] = upper.T
-        spread = acc[bt.diagonal].sum(axis=0)
-        ok = np.einsum("ob,ob->b", d, d) < _CANCELLATION_LIMIT * spread
+        # Entry (o, o) cancels by about eps * d_o^2: compare each output's.
+        ok = (d * d < _CANCELLATION_LIMIT * acc[bt.diagonal]).all(axis=0)
         if not ok.all():
             bad = np.flatnonzero(~ok)
             block[bad] = _centred_cov(rt, x_in[cols][bad])
