@@ -80,3 +80,24 @@ def test_search_on_a_local_dask_cluster():
         local.cv_results_["mean_test_score"],
         rtol=1e-12,
     )
+
+
+def test_bic_compares_every_covariance_model_on_the_same_data():
+    # Data from a spherical mixture: BIC must prefer the spherical GMM over the
+    # richer full / diag / tied forms and over an MFA, all fitted on the same rows.
+    from skpbd import MFA
+
+    rng = np.random.default_rng(3)
+    centers = np.array([[0.0] * 4, [5.0, 0, 0, 0], [0, 5.0, 0, 0]])
+    labels = rng.integers(0, 3, 1500)
+    X = (
+        centers[labels]
+        + rng.normal(size=(1500, 4)) * np.array([0.5, 1.0, 1.5])[labels, None]
+    )
+    bics = {
+        ctype: GMM(3, covariance_type=ctype, random_state=0).fit(X).bic(X)
+        for ctype in ("full", "diag", "tied", "spherical")
+    }
+    bics["mfa"] = MFA(3, n_factors=1, random_state=0).fit(X).bic(X)
+    assert min(bics, key=bics.get) == "spherical", bics
+    assert all(np.isfinite(v) for v in bics.values())
