@@ -339,3 +339,92 @@ def affine(
     new_mean = np.einsum("...ed,...d->...e", a, mean) + b
     new_cov = symmetrize(a @ cov @ np.swapaxes(a, -1, -2))
     return new_mean, new_cov
+
+
+# ----------------------------------------------------------------------------
+# Low-overhead factorizations for hot loops (EM iterations, control ticks).
+#
+# The Cholesky factorization of the augmented matrix
+#     [[S, J^T], [J, c I_m]],  J = [I_m, 0] of shape (m, n),
+# is [[L, 0], [J L^{-T}, Y]] with L L^T = S: its block below L holds the first m
+# rows of L^{-T}, obtained by the forward substitution that the factorization
+# performs anyway (as accurate as a triangular solve, and exactly zero below the
+# diagonal), so one LAPACK call gives a factor and its inverse. ``c`` only has to
+# keep the trailing block ``c I - J S^{-1} J^T`` positive definite; the columns of
+# interest do not depend on it. numpy's linalg wrappers cost a few microseconds of
+# argument handling per call, many times the LAPACK work on small matrices, which
+# makes one call instead of two worth it.
+
+_AUGMENT_SCALE = 1e200
+_AUGMENTED: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _augmented_template(n: int, m: int) -> np.ndarray:
+    """``[[0, J^T], [J, c I_m]]`` of shape (n + m, n + m), read-only and shared.
+
+    Copy it, write an SPD ``S`` (n, n) into the leading block and factorize: see
+    the comment above :func:`_cholesky_with_inverse`.
+    """
+    key = (n, m)
+    if key not in _AUGMENTED:
+        template = np.zeros((n + m, n + m))
+        template[n:, :m] = np.eye(m)
+        template[:m, n:] = np.eye(m)
+        template[n:, n:] = _AUGMENT_SCALE * np.eye(m)
+        template.flags.writeable = False
+        _AUGMENTED[key] = template
+    return _AUGMENTED[key]
+
+
+def _cholesky_with_inverse(
+    cov: np.ndarray, *, name: str = "covariance"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``L``, ``L^{-T}`` and ``log|Sigma|`` of stacked SPD matrices, one LAPACK call.
+
+    The fast counterpart of :func:`cholesky` + :func:`inv_cholesky` +
+    :func:`log_det_from_cholesky` for validated float arrays: one Cholesky
+    factorization of the augmented matrix ``[[Sigma, I], [I, c I]]`` (see the
+    comment above) and one finiteness test of the log-determinants. Anything
+    suspicious (a failed factorization, a non-finite log-determinant) is
+    re-examined by :func:`cholesky`, which raises the precise error.
+
+    Parameters
+    ----------
+    cov : ndarray of shape (..., D, D)
+        Symmetric positive definite matrices (float64); as in LAPACK, only the
+        lower triangle is read.
+    name : str, default="covariance"
+        Name used in error messages.
+
+    Returns
+    -------
+    chol : ndarray of shape (..., D, D)
+        Lower triangular, ``chol @ chol^T == cov`` (a view).
+    inv_chol_t : ndarray of shape (..., D, D)
+        ``L^{-T}``, upper triangular (exact zeros below the diagonal; a view): the
+        precision's factor, ``Sigma^{-1} = L^{-T} L^{-1}``.
+    log_det : ndarray of shape (...)
+        ``log|Sigma|``.
+
+    Raises
+    ------
+    ValueError
+        If a matrix is not finite or not positive definite.
+    """
+    d = cov.shape[-1]
+    template = _augmented_template(d, d)
+    aug = np.array(np.broadcast_to(template, cov.shape[:-2] + template.shape))
+    aug[..., :d, :d] = cov
+    try:
+        factor = np.linalg.cholesky(aug)
+    except np.linalg.LinAlgError:
+        factor = None
+    if factor is not None:
+        chol = factor[..., :d, :d]
+        # The pivots are positive after a successful factorization, so the
+        # log-determinants are finite unless an entry overflowed or was infinite.
+        log_det = 2.0 * np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(axis=-1)
+        if np.isfinite(log_det.sum()):
+            return chol, factor[..., d:, :d], log_det
+    chol = cholesky(cov, name=name)  # raises with the precise message
+    return chol, np.swapaxes(inv_cholesky(chol), -1, -2), log_det_from_cholesky(chol)

@@ -172,6 +172,38 @@ def _check_and_invert(
             f"the data have D={n_dims}; expected shape (..., {n_dims + 1}, "
             f"{n_dims + 1})."
         )
+    inverse = _invert_if_clearly_valid(frames, d)
+    if inverse is None:
+        inverse = _diagnose_and_invert(frames, name, d)
+    return frames, inverse
+
+
+def _invert_if_clearly_valid(frames: np.ndarray, d: int) -> np.ndarray | None:
+    """The inverse frames if three cheap tests prove the stack valid, else None.
+
+    The tests: every last row is ``[0, ..., 0, 1]``, the LU inversion succeeds,
+    and ``sum ||H||_F^2 * sum ||H^{-1}||_F^2`` over the stack is below the
+    singularity limit of :func:`_invert_checked`. That product bounds every
+    frame's squared condition number ``||A||_F^2 ||A^{-1}||_F^2`` from above
+    (``A`` is a block of ``H``, ``A^{-1}`` of ``H^{-1}``), and it is NaN or
+    infinite when an entry of a frame or of its inverse is, so passing it proves
+    the frames finite and invertible. A stack that fails (or for which the bound
+    is loose: translations or scales beyond ~1e15) goes through
+    :func:`_diagnose_and_invert`, which decides frame by frame and names the
+    culprit.
+    """
+    if (frames[..., d, :] != _bottom_row(d)).any():
+        return None
+    try:
+        inverse = np.linalg.inv(frames)
+    except np.linalg.LinAlgError:
+        return None
+    bound = np.vdot(frames, frames) * np.vdot(inverse, inverse)
+    return inverse if bound < 1.0 / (d * _RCOND_EPS) ** 2 else None
+
+
+def _diagnose_and_invert(frames: np.ndarray, name: str, d: int) -> np.ndarray:
+    """Frame-by-frame checks with the position of the first bad frame."""
     n_lead = frames.ndim - 2
     if not np.isfinite(frames).all():
         index = _first_bad(~np.isfinite(frames).all(axis=(-2, -1)))
@@ -187,7 +219,7 @@ def _check_and_invert(
             f"{frames[index][d].tolist()}; a homogeneous frame [[A, b], [0, 1]] "
             "ends with [0, ..., 0, 1]."
         )
-    return frames, _invert_checked(frames, name, d)
+    return _invert_checked(frames, name, d)
 
 
 def from_affine(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -110,102 +110,135 @@ class _FrameData:
 # that the pivot stays positive when the frames agree exactly (one frame) and
 # whatever the rounding of the squared residual (up to ~1e31).
 _PIVOT_GUARD = 1e8
+# exp() of arguments below about -708 takes numpy's slow subnormal path; weights
+# that small are zero to every digit that GMR keeps (same floor as the engine).
+_EXP_FLOOR = -700.0
 
 
-def _condition_factor(low: np.ndarray, n_out: int) -> tuple:
-    """Conditional and input-marginal pieces of a product's Cholesky factor.
+def _product_gmr_terms(factor: np.ndarray, n_out: int, log_const: np.ndarray):
+    """GMR of every component's product, read from its augmented factor.
 
     Parameters
     ----------
-    low : ndarray of shape (..., K, Dj + 1, Dj + 1)
-        Lower Cholesky factor of ``[[Lambda, xi], [xi^T, .]]`` (precision and
-        information of each component's product), the variables ordered outputs
-        first: ``L = [[L_OO, 0, 0], [L_IO, L_II, 0], [s_O^T, s_I^T, .]]``, so that
-        ``Lambda = L' L'^T`` with ``L'`` the leading ``Dj x Dj`` block and ``xi =
-        L' s``.
+    factor : ndarray of shape (..., K, Dj + 1 + D, Dj + 1 + D)
+        Lower Cholesky factor of the augmented Gram matrix of
+        :meth:`TPGMM._factor`, variables ordered ``[y, x, 1, aux]``: its leading
+        block is ``L = [[L_OO, 0, 0], [L_IO, L_II, 0], [s_O^T, s_I^T, .]]`` with
+        ``Lambda = L' L'^T`` (``L'`` the leading ``Dj x Dj`` block) and ``xi =
+        L' s``, and its last ``D`` rows start with ``L_OO^{-T}``.
     n_out : int
+    log_const : ndarray of shape (K,)
+        ``log pi_i - n_in log(2 pi) / 2``.
 
     Returns
     -------
-    slope : ndarray of shape (..., K, D, n_in)
-        ``-L_OO^{-T} L_IO^T`` (``= -Lambda_OO^{-1} Lambda_OI``).
-    offset : ndarray of shape (..., K, D)
-        ``L_OO^{-T} s_O``; ``E[y | x] = slope x + offset``.
+    coef : ndarray of shape (..., K, D + n_in, n_in + 1)
+        With ``v = [-x, 1]``, ``coef @ v`` stacks the component mean of eq.
+        3.0.3, ``mu_i(x) = L_OO^{-T} (s_O - L_IO^T x)``, and the negated
+        whitened input ``s_I - L_II^T x``, whose squared norm is the input
+        marginal's Mahalanobis distance (precision ``L_II L_II^T``, the Schur
+        complement of ``Lambda_OO``).
     cond_cov : ndarray of shape (..., K, D, D)
-        ``Lambda_OO^{-1} = L_OO^{-T} L_OO^{-1}``.
-    l_ii : ndarray of shape (..., K, n_in, n_in)
-        The input marginal's precision (the Schur complement of ``Lambda_OO``)
-        is ``L_II L_II^T`` and its whitened mean ``L_II^T mu_I = s_I``.
-    s_i : ndarray of shape (..., K, n_in)
+        ``Lambda_OO^{-1} = L_OO^{-T} L_OO^{-1}`` (eq. 3.0.4).
+    log_norm : ndarray of shape (..., K)
+        ``log pi_i + log|L_II| - n_in log(2 pi) / 2``.
     """
     d = n_out
-    dj = low.shape[-1] - 1
-    try:  # triangular L_OO: LU with pivoting is backward stable here
-        inv_oo = np.linalg.inv(low[..., :d, :d])
-    except np.linalg.LinAlgError:
-        raise ValueError(
-            "the product of the transformed frame Gaussians is degenerate; check "
-            "the frames for extreme scales."
-        ) from None
-    # Rows [L_IO; s_O^T] times L_OO^{-1}: [-slope^T; offset^T]. Stacks of small
-    # matrices multiply about 3x faster with contiguous operands (measured for
-    # 1000 of them) than with strided views, hence the copies.
-    solved = np.ascontiguousarray(low[..., d:, :d]) @ inv_oo
-    inv_oo_t = np.ascontiguousarray(np.swapaxes(inv_oo, -1, -2))
-    cond_cov = inv_oo_t @ inv_oo  # symmetric: M^T M
-    return (
-        -np.swapaxes(solved[..., :-1, :], -1, -2),
-        solved[..., -1, :],
-        cond_cov,
-        low[..., d:dj, d:dj],
-        low[..., dj, d:dj],
-    )
+    dj = factor.shape[-1] - 1 - d
+    x_oo = factor[..., dj + 1 :, :d]  # L_OO^{-T}, upper triangular
+    rows = factor[..., d : dj + 1, :dj]  # [[L_IO, L_II], [s_O^T, s_I^T]]
+    mean_coef = x_oo @ np.swapaxes(rows[..., :d], -1, -2)
+    coef = np.concatenate([mean_coef, np.swapaxes(rows[..., d:], -1, -2)], axis=-2)
+    cond_cov = x_oo @ np.swapaxes(x_oo, -1, -2)
+    diag_in = np.diagonal(factor[..., d:dj, d:dj], axis1=-2, axis2=-1)
+    return coef, cond_cov, log_const + np.log(diag_in).sum(axis=-1)
 
 
-def _terms_from_factor(
-    log_weights: np.ndarray, low: np.ndarray, n_out: int
-) -> _gmr.GMRTerms:
-    """GMR terms (inputs -> outputs) of the products given by their factors.
+def _input_weights(coef, log_norm, X, n_out):
+    """GMR weights ``h_i(x)`` (eq. 3.0.5) and component means (eq. 3.0.3).
 
-    ``low`` as in :func:`_condition_factor`; ``inv_chol_in`` holds ``L_II^T``, a
-    square root of the input marginal's precision, which is all GMR needs.
+    ``coef``, ``log_norm`` from :func:`_product_gmr_terms`, for one situation
+    ``(K, ...)`` or one per query ``(N, K, ...)``. Returns ``h`` (K, N), summing
+    to one over components (normalized in the log domain), and the means
+    (K, D, N); queries last, so that the sums over components run along
+    contiguous rows.
     """
-    slope, offset, cond_cov, l_ii, s_i = _condition_factor(low, n_out)
-    diag_in = np.diagonal(l_ii, axis1=-2, axis2=-1)  # positive: Cholesky
-    return _gmr.GMRTerms(
-        log_weights=log_weights,
-        mean_in=(
-            s_i / l_ii[..., 0]  # one input: a division
-            if l_ii.shape[-1] == 1
-            else np.linalg.solve(np.swapaxes(l_ii, -1, -2), s_i[..., None])[..., 0]
-        ),
-        inv_chol_in=np.swapaxes(l_ii, -1, -2),
-        log_det_in=-2.0 * np.log(diag_in).sum(axis=-1),
-        slope=slope,
-        offset=offset,
-        cond_cov=cond_cov,
-    )
+    n, q = X.shape
+    v = np.empty((q + 1, n))
+    np.negative(X.T, out=v[:q])
+    v[q] = 1.0
+    if coef.ndim == 3:
+        k, e = coef.shape[:2]
+        out = (coef.reshape(k * e, q + 1) @ v).reshape(k, e, n)
+        log_p = log_norm[:, None]
+    else:
+        k, e = coef.shape[1:3]
+        out = np.matmul(coef.reshape(n, k * e, q + 1), v.T[:, :, None])
+        out = np.moveaxis(out.reshape(n, k, e), 0, -1)
+        log_p = log_norm.T
+    white = out[:, n_out:]
+    log_p = log_p - 0.5 * np.einsum("kqn,kqn->kn", white, white)
+    log_p -= log_p.max(axis=0)
+    np.maximum(log_p, _EXP_FLOOR, out=log_p)
+    h = np.exp(log_p, out=log_p)
+    h /= h.sum(axis=0)
+    return h, out[:, :n_out]
 
 
-def _row_terms_from_factor(
-    log_const: np.ndarray, low: np.ndarray, n_out: int
-) -> _gmr.RowTerms:
-    """The one-query GMR terms straight from ``low`` (K, Dj + 1, Dj + 1).
+def _moments(h, mu, cond_cov, return_cov):
+    """Moment-matched GMR mean (eq. 3.0.8) and covariance (eq. 3.0.14).
 
-    ``log_const`` is ``log pi_i - n_in log(2 pi) / 2``; the whitened input means
-    ``L_II^T mu_I`` are ``s_I`` itself: no solve.
+    ``h`` (K, N) and ``mu`` (K, D, N) from :func:`_input_weights`, ``cond_cov``
+    (K, D, D) or per query (N, K, D, D). The covariance is accumulated in the
+    centred form of the law of total covariance, ``sum_i h_i S_i + sum_i
+    (sqrt(h_i) d_i)(sqrt(h_i) d_i)^T`` with ``d_i = mu_i - mean``, exactly
+    symmetric and without cancellation. Returns mean (N, D) and cov
+    (N, D, D) or None.
     """
-    slope, offset, cond_cov, l_ii, s_i = _condition_factor(low, n_out)
-    k, q = s_i.shape
-    diag_in = np.diagonal(l_ii, axis1=-2, axis2=-1)
-    return _gmr.pack_row_terms(
-        whiten=np.swapaxes(l_ii, -1, -2).reshape(k * q, q),
-        whitened_mean=s_i.reshape(-1),
-        log_const=log_const + np.log(diag_in).sum(-1),
-        slope=slope.reshape(k * n_out, q),
-        offset=offset.reshape(-1),
-        cond_cov=cond_cov.reshape(k, n_out * n_out),
-    )
+    mean = np.einsum("kn,kdn->nd", h, mu)
+    if not return_cov:
+        return mean, None
+    n, d = mean.shape
+    k = h.shape[0]
+    dev = (mu - mean.T) * np.sqrt(h)[:, None, :]
+    cov = np.einsum("kin,kjn->nij", dev, dev)
+    if cond_cov.ndim == 3:
+        within = h.T @ cond_cov.reshape(k, d * d)
+    else:
+        within = np.einsum("kn,nkq->nq", h, cond_cov.reshape(n, k, d * d))
+    cov += within.reshape(n, d, d)
+    return mean, cov
+
+
+def _moments_one(factor, x, n_out, log_const):
+    """:func:`_product_gmr_terms` then GMR for one query, in few numpy calls.
+
+    ``factor`` (K, Dj + 1 + D, Dj + 1 + D), ``x`` (n_in,); the same formulas as
+    :func:`_input_weights` and :func:`_moments`. Returns mean (D,), cov (D, D).
+    """
+    d = n_out
+    dj = factor.shape[-1] - 1 - d
+    v = np.empty(dj - d + 1)
+    np.negative(x, out=v[:-1])
+    v[-1] = 1.0
+    x_oo = factor[:, dj + 1 :, :d]  # L_OO^{-T}
+    # [s_O - L_IO^T x, s_I - L_II^T x] for every component, (K, Dj).
+    r = v @ factor[:, d : dj + 1, :dj]
+    mu = (x_oo @ r[:, :d, None])[:, :, 0]  # eq. 3.0.3
+    white = r[:, d:]
+    diag_in = np.diagonal(factor[:, d:dj, d:dj], axis1=1, axis2=2)
+    log_p = np.add.reduce(np.log(diag_in) - 0.5 * white * white, axis=1)
+    log_p += log_const
+    h = np.exp(log_p - np.maximum.reduce(log_p))  # eq. 3.0.5
+    h /= np.add.reduce(h)
+    mean = h @ mu  # eq. 3.0.8
+    # Eq. 3.0.14: sum_i (sqrt(h_i) [L_OO^{-T}, d_i]) (...)^T in one product.
+    stack = np.empty((len(h), d + 1, d))
+    stack[:, :d] = np.swapaxes(x_oo, 1, 2)
+    stack[:, d] = mu - mean
+    stack *= np.sqrt(h)[:, None, None]
+    stack = stack.reshape(-1, d)
+    return mean, stack.T @ stack
 
 
 class TPGMM(BaseMixture):
@@ -461,19 +494,25 @@ class TPGMM(BaseMixture):
             self._log_weights_ - 0.5 * self.n_features_in_ * _gauss.LOG_2PI
         )
         self._situation_map_ = self._situation_map()
+        template = _gauss._augmented_template(self._n_joint + 1, self.n_outputs_)
+        self._gram_template_ = np.repeat(template[None], self.n_components, axis=0)
 
-    def _situation_map(self) -> tuple[np.ndarray, np.ndarray]:
-        """The stacked systems of :meth:`_factor` as an affine map of the frames.
+    def _situation_map(self) -> np.ndarray:
+        """The stacked systems of :meth:`_factor` as a linear map of the frames.
 
-        Every component's stacked system ``[U^T M, U^T (mu + c)]`` (module notes),
-        with a guard row below, is linear in the entries ``h`` of the top rows
-        ``[A_j^{-1}, -A_j^{-1} b_j]`` of the inverse frames: ``stacked = h @ T +
-        c0``. ``T`` has shape (P * D * (D+1), K * (P * Dj + 1) * (Dj + 1)).
+        Every component's stacked system ``B = [U^T M, U^T (mu + c)]`` (module
+        notes), with a guard row below, is affine in the entries of the top rows
+        ``[A_j^{-1}, -A_j^{-1} b_j]`` of the inverse frames, and the constant
+        rides on the corner entry of the first inverse frame, which is exactly 1
+        (the last row ``[0, ..., 0, 1]`` of a frame passes unchanged through the
+        LU solve). Returns ``T`` of shape (P * (D+1)**2, 2 * K * (P * Dj + 1) *
+        (Dj + 1)) with ``vec(H^{-1}) @ T = [vec(B^T), vec(B)]`` for every
+        component: both operands of the Gram products, contiguous, from one
+        matrix product.
         """
         k, p, dj = self.means_.shape
         d = self.n_outputs_
         q = dj - d
-        rows = p * dj + 1
         # White: U_kj^T on the diagonal blocks; the guard row stays zero.
         u_t = np.swapaxes(self.precisions_cholesky_, -1, -2)
         white = np.zeros((k, p, dj, p, dj))
@@ -482,24 +521,30 @@ class TPGMM(BaseMixture):
         white = np.concatenate(
             [white.reshape(k, p * dj, p * dj), np.zeros((k, 1, p * dj))], axis=1
         )
-        # Constant design: the inputs pass through every frame unchanged.
-        design = np.zeros((p, dj, dj + 1))
-        design[:, :q, d:dj] = np.eye(q)
-        const = white @ design.reshape(p * dj, dj + 1)  # (K, rows, Dj + 1)
-        const[:, :-1, dj] += np.einsum("kpij,kpj->kpi", u_t, self.means_).reshape(k, -1)
-        const[:, -1, dj] = _PIVOT_GUARD
-        # Entry (j, a, b) of h lands in row q + a of frame j's block, in column b
-        # for b < D (A^{-1}); -A^{-1} b enters the last column with a minus sign,
-        # as U^T c with c = A^{-1} b.
-        basis = np.zeros((p, d, d + 1, p, dj, dj + 1))
+        # Entry (j, a, b) of the inverse frames lands in row q + a of frame j's
+        # block, in column b for b < D (A^{-1}); -A^{-1} b enters the last column
+        # with a minus sign, as U^T c with c = A^{-1} b. The last rows [0, 1] of
+        # the inverse frames enter nowhere.
+        basis = np.zeros((p, d + 1, d + 1, p, dj, dj + 1))
         for j in range(p):
             for a in range(d):
                 for b in range(d):
                     basis[j, a, b, j, q + a, b] = 1.0
                 basis[j, a, d, j, q + a, dj] = -1.0
-        basis = basis.reshape(p * d * (d + 1), 1, p * dj, dj + 1)
-        linear = (white @ basis).reshape(p * d * (d + 1), k * rows * (dj + 1))
-        return linear, const.reshape(-1)
+        basis = basis.reshape(p * (d + 1) ** 2, 1, p * dj, dj + 1)
+        linear = white @ basis  # (P * (D+1)**2, K, rows, Dj + 1)
+        # Constant: the inputs pass through every frame unchanged, U^T mu in the
+        # last column, and the guard row.
+        design = np.zeros((p, dj, dj + 1))
+        design[:, :q, d:dj] = np.eye(q)
+        const = white @ design.reshape(p * dj, dj + 1)  # (K, rows, Dj + 1)
+        const[:, :-1, dj] += np.einsum("kpij,kpj->kpi", u_t, self.means_).reshape(k, -1)
+        const[:, -1, dj] = _PIVOT_GUARD
+        linear[(d + 1) ** 2 - 1] = const  # the corner of the first inverse frame
+        size = (len(linear), k * (p * dj + 1) * (dj + 1))
+        return np.concatenate(
+            [np.swapaxes(linear, -1, -2).reshape(size), linear.reshape(size)], axis=1
+        )
 
     def _after_fit(self) -> None:
         """The engine's GMR terms serve ``frames=None``, i.e. one-frame models."""
@@ -540,8 +585,8 @@ class TPGMM(BaseMixture):
             frames, n_samples=n_queries, n_frames=self.n_frames_, n_dims=self.n_outputs_
         )
 
-    def _factor(self, frames, inverse) -> np.ndarray:
-        """Cholesky factors of every component's product, (..., K, Dj+1, Dj+1).
+    def _factor(self, inverse) -> np.ndarray:
+        """Augmented Cholesky factors of every component's product.
 
         Eq. 6.0.5-6.0.7 as a least-squares problem: the product's exponent is
         ``sum_j |U_kj^T (M_j g - mu_kj - c_j)|^2`` for the global variable ``g =
@@ -550,16 +595,33 @@ class TPGMM(BaseMixture):
         U^T (mu + c)]`` stacked over the frames (:meth:`_situation_map`), ``B^T B
         = [[Lambda, xi], [xi^T, rho]]`` holds the summed precision ``Lambda =
         sum_j M_j^T Lambda_kj M_j`` (eq. 6.0.6 inverted) and information ``xi =
-        sum_j M_j^T Lambda_kj (mu_kj + c_j)`` (eq. 6.0.7); its Cholesky factor is
-        what :func:`_condition_factor` reads. ``...`` is the query axis of
-        per-query frames.
+        sum_j M_j^T Lambda_kj (mu_kj + c_j)`` (eq. 6.0.7). It is factorized
+        augmented by ``D`` rows ``[I_D, 0]`` (``_gauss._augmented_template``), so
+        that the same LAPACK call also returns ``L_OO^{-T}``, which GMR needs
+        (:func:`_product_gmr_terms`).
+
+        Parameters
+        ----------
+        inverse : ndarray of shape (..., P, D+1, D+1)
+            Inverse frames; ``...`` is the query axis of per-query frames.
+
+        Returns
+        -------
+        ndarray of shape (..., K, Dj + 1 + D, Dj + 1 + D)
         """
-        d, dj = self.n_outputs_, self._n_joint
-        lead = frames.shape[:-3]
-        linear, const = self._situation_map_
-        h = inverse[..., :d, :].reshape(lead + (-1,))
-        stacked = (h @ linear + const).reshape(lead + (self.n_components, -1, dj + 1))
-        gram = np.ascontiguousarray(np.swapaxes(stacked, -1, -2)) @ stacked
+        dj, k = self._n_joint, self.n_components
+        lead = inverse.shape[:-3]
+        linear = self._situation_map_
+        half = linear.shape[1] // 2
+        both = inverse.reshape(lead + (-1,)) @ linear
+        b_t = both[..., :half].reshape(lead + (k, dj + 1, -1))
+        b = both[..., half:].reshape(lead + (k, -1, dj + 1))
+        if lead:
+            gram = np.empty(lead + self._gram_template_.shape)
+            gram[...] = self._gram_template_
+        else:
+            gram = self._gram_template_.copy()
+        np.matmul(b_t, b, out=gram[..., : dj + 1, : dj + 1])
         try:
             return np.linalg.cholesky(gram)
         except np.linalg.LinAlgError:
@@ -568,16 +630,12 @@ class TPGMM(BaseMixture):
                 "check the frames for extreme scales."
             ) from None
 
-    def _situation_terms(self, frames, inverse) -> _gmr.GMRTerms:
-        low = self._factor(frames, inverse)
-        log_w = np.broadcast_to(self._log_weights_, low.shape[:-2])
-        return _terms_from_factor(log_w, low, self.n_outputs_)
-
     def _situation_mixture(self, frames):
         """Weights (K,), means (K, Dj) and covariances (K, Dj, Dj) of a situation,
         over ``[x, y]``."""
-        frames, inverse = self._check_frames(frames, None)
-        low = self._factor(frames, inverse)
+        _, inverse = self._check_frames(frames, None)
+        dj = self._n_joint
+        low = self._factor(inverse)[..., : dj + 1, : dj + 1]
         q, d = self.n_features_in_, self.n_outputs_
         inv_l = np.linalg.inv(low[..., :-1, :-1])  # lower triangular
         # Lambda = L L^T, xi = L s: mean = L^{-T} s, covariance L^{-T} L^{-1}.
@@ -651,36 +709,38 @@ class TPGMM(BaseMixture):
         cov : ndarray of shape (N, D, D)
             Only when ``return_cov`` is True.
         """
+        mean, cov = self._regress_in(X, frames, return_cov)
+        if self._y_ndim == 1:
+            mean = mean[:, 0]
+        return (mean, cov) if return_cov else mean
+
+    def _regress_in(self, X, frames, return_cov: bool):
+        """Validated GMR mean (N, D) and covariance (N, D, D) or None."""
         if not hasattr(self, "_situation_map_"):
             check_is_fitted(self)
         self._require_outputs()
         X = fast_rows(self, X, self.n_features_in_)
-        n = X.shape[0]
+        n, d = X.shape[0], self.n_outputs_
         if frames is None and self.n_frames_ == 1:
-            if n == 1:
-                mean, cov = _gmr.moments_row(self._gmr_row_terms_, X[0])
-            else:
-                mean, cov = _gmr.moments(self._gmr_terms_, X, return_cov)
-        elif n == 1:  # the online lane: one control tick
-            low = self._factor(*self._check_frames(frames, 1))
-            rows = _row_terms_from_factor(
-                self._row_log_const_, low.reshape(low.shape[-3:]), self.n_outputs_
-            )
-            mean, cov = _gmr.moments_row(rows, X[0])
+            mean, cov = super()._regress(X, return_cov)
         else:
-            terms = self._situation_terms(*self._check_frames(frames, n))
-            mean, cov = _gmr.moments(terms, X, return_cov)
-        mean = mean.reshape(n, -1)
-        if return_cov:
-            cov = cov.reshape(n, self.n_outputs_, self.n_outputs_)
+            inverse = self._check_frames(frames, n)[1]
+            if n == 1:  # the online lane: one control tick
+                factor = self._factor(inverse.reshape(inverse.shape[-3:]))
+                mean, cov = _moments_one(factor, X[0], d, self._row_log_const_)
+                mean, cov = mean[None], cov[None]
+            else:
+                coef, cond_cov, log_norm = _product_gmr_terms(
+                    self._factor(inverse), d, self._row_log_const_
+                )
+                h, mu = _input_weights(coef, log_norm, X, d)
+                mean, cov = _moments(h, mu, cond_cov, return_cov)
         if not np.isfinite(mean).all():
             raise ValueError(
                 "the prediction is not finite: the frames are too ill-conditioned "
                 "for the fitted model (extreme scale or shear in A)."
             )
-        if self._y_ndim == 1:
-            mean = mean[:, 0]
-        return (mean, cov) if return_cov else mean
+        return mean, cov
 
     def predict_proba(self, X, frames=None) -> np.ndarray:
         """GMR input weights ``h_i(x)`` in a situation (eq. 3.0.5), shape (N, K).
@@ -695,8 +755,15 @@ class TPGMM(BaseMixture):
         if not self.n_outputs_:
             return super().predict_proba(X)
         X = fast_rows(self, X, self.n_features_in_)
-        terms = self._situation_terms(*self._check_frames(frames, X.shape[0]))
-        return np.exp(_gmr.log_input_weights(terms, X)[0])
+        if frames is None and self.n_frames_ == 1:
+            return self._input_posterior(X)
+        factor = self._factor(self._check_frames(frames, X.shape[0])[1])
+        coef, _, log_norm = _product_gmr_terms(
+            factor, self.n_outputs_, self._row_log_const_
+        )
+        return np.ascontiguousarray(
+            _input_weights(coef, log_norm, X, self.n_outputs_)[0].T
+        )
 
     def transform(self, X, frames=None) -> np.ndarray:
         """GMR mean and covariance in a situation, flattened for a Pipeline.
@@ -713,8 +780,8 @@ class TPGMM(BaseMixture):
         ndarray of shape (N, D + D**2)
             ``[mean, vec(cov)]``, names from :meth:`get_feature_names_out`.
         """
-        mean, cov = self.predict(X, frames, return_cov=True)
-        return np.hstack([mean.reshape(len(cov), -1), cov.reshape(len(cov), -1)])
+        mean, cov = self._regress_in(X, frames, True)
+        return np.concatenate([mean, cov.reshape(len(cov), -1)], axis=1)
 
     def fit_transform(self, X, y=None, frames=None) -> np.ndarray:
         """Fit on the local observations, then :meth:`transform` with ``frames``.
