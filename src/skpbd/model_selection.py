@@ -30,6 +30,11 @@ def _mixture_and_data(estimator, X):
     raise ValueError("the Pipeline has no step with a bic method (a mixture).")
 
 
+def _negated(estimator, X, y, criterion: str) -> float:
+    mixture, Xt = _mixture_and_data(estimator, X)
+    return -getattr(mixture, criterion)(Xt, y)
+
+
 def bic_scorer(estimator, X, y=None) -> float:
     """Negative BIC of the fitted mixture on ``(X, y)``: greater is better.
 
@@ -43,8 +48,7 @@ def bic_scorer(estimator, X, y=None) -> float:
     -------
     float
     """
-    mixture, Xt = _mixture_and_data(estimator, X)
-    return -mixture.bic(Xt, y)
+    return _negated(estimator, X, y, "bic")
 
 
 def aic_scorer(estimator, X, y=None) -> float:
@@ -60,5 +64,4 @@ def aic_scorer(estimator, X, y=None) -> float:
     -------
     float
     """
-    mixture, Xt = _mixture_and_data(estimator, X)
-    return -mixture.aic(Xt, y)
+    return _negated(estimator, X, y, "aic")

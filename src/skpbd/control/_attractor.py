@@ -8,7 +8,7 @@ from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .._validation import fast_rows
-from ._checks import as_real_array, cost_matrix, spd_cholesky
+from ._checks import as_real_array, cost_matrix, leading_feature_names, spd_cholesky
 
 __all__ = ["AttractorTransformer"]
 
@@ -117,19 +117,7 @@ class AttractorTransformer(TransformerMixin, BaseEstimator):
     def get_feature_names_out(self, input_features=None) -> np.ndarray:
         """``attractor_<name>`` for each position column (``x0``, ... if unnamed)."""
         check_is_fitted(self)
-        d = self.n_dims_
-        if input_features is None:
-            input_features = getattr(self, "feature_names_in_", None)
-        if input_features is None:
-            names = [f"x{i}" for i in range(d)]
-        else:
-            input_features = np.asarray(input_features, dtype=object)
-            if input_features.shape != (self.n_features_in_,):
-                raise ValueError(
-                    f"input_features must have {self.n_features_in_} names; got "
-                    f"{input_features.shape}."
-                )
-            names = [str(f) for f in input_features[:d]]
+        names = leading_feature_names(self, input_features, self.n_dims_)
         return np.asarray([f"attractor_{n}" for n in names], dtype=object)
 
     def __sklearn_tags__(self):

@@ -112,3 +112,22 @@ def cost_matrix(
         spd_cholesky(arr, name)
         return check_symmetric(arr, name)
     return check_psd(arr, name)
+
+
+def leading_feature_names(estimator, input_features, n_dims: int) -> list[str]:
+    """Names of the first ``n_dims`` input columns of a fitted transformer.
+
+    ``input_features`` (validated against ``n_features_in_``), else
+    ``feature_names_in_``, else ``x0, x1, ...``.
+    """
+    if input_features is None:
+        input_features = getattr(estimator, "feature_names_in_", None)
+    if input_features is None:
+        return [f"x{i}" for i in range(n_dims)]
+    input_features = np.asarray(input_features, dtype=object)
+    if input_features.shape != (estimator.n_features_in_,):
+        raise ValueError(
+            f"input_features must have {estimator.n_features_in_} names; got "
+            f"{input_features.shape}."
+        )
+    return [str(f) for f in input_features[:n_dims]]

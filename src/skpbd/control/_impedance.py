@@ -18,7 +18,13 @@ from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .._validation import check_choice, check_real, fast_rows
-from ._checks import EPS, SYMMETRY_RTOL, as_real_array, cost_matrix
+from ._checks import (
+    EPS,
+    SYMMETRY_RTOL,
+    as_real_array,
+    cost_matrix,
+    leading_feature_names,
+)
 from ._riccati import (
     _gains_from_eig,
     cost_similarity,
@@ -253,19 +259,7 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
         outputs of a preceding mixture) when known, else ``x0``, ``x1``, ...
         """
         check_is_fitted(self)
-        d = self.n_dims_
-        if input_features is None:
-            input_features = getattr(self, "feature_names_in_", None)
-        if input_features is None:
-            names = [f"x{i}" for i in range(d)]
-        else:
-            input_features = np.asarray(input_features, dtype=object)
-            if input_features.shape != (self.n_features_in_,):
-                raise ValueError(
-                    f"input_features must have {self.n_features_in_} names; got "
-                    f"{input_features.shape}."
-                )
-            names = [str(f) for f in input_features[:d]]
+        names = leading_feature_names(self, input_features, self.n_dims_)
         out = [f"stiffness_{a}_{b}" for a in names for b in names]
         out += [f"damping_{a}_{b}" for a in names for b in names]
         if self.feedforward:
