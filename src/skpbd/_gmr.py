@@ -214,14 +214,41 @@ def moments(
     h = np.exp(log_h)  # (K, N)
     mu = _component_means_t(terms, x_in)  # (K, D_out, N)
     k, d_out, n = mu.shape
-    mean = np.einsum("kn,kon->on", h, mu)
     if not return_cov:
-        return mean.T, None
+        return np.einsum("kn,kon->no", h, mu), None
     within = np.einsum("kn,nkq->qn", h, terms.cond_cov.reshape(n, k, d_out * d_out))
+    mean, cov = _centred_moments(h, mu, within)
+    return mean.T, cov
+
+
+def _centred_moments(
+    h: np.ndarray, mu: np.ndarray, within: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 3.0.8 and eq. 3.0.14 in the centred form (law of total covariance).
+
+    ``sum_i h_i S_i + sum_i h_i d_i d_i^T`` with ``d_i = mu_i - mean``, which does
+    not subtract two large numbers.
+
+    Parameters
+    ----------
+    h : ndarray of shape (K, B)
+        Normalized weights.
+    mu : ndarray of shape (K, D_out, B)
+        Component means.
+    within : ndarray of shape (D_out * D_out, B)
+        ``sum_i h_i S_i`` per query, flattened.
+
+    Returns
+    -------
+    mean : ndarray of shape (D_out, B)
+    cov : ndarray of shape (B, D_out, D_out)
+    """
+    d_out = mu.shape[1]
+    mean = np.einsum("kb,kob->ob", h, mu)
     dev = mu - mean
-    between = np.einsum("kin,kjn->ijn", dev * h[:, None, :], dev)
-    cov = within.reshape(d_out, d_out, n) + between
-    return mean.T, np.ascontiguousarray(_gauss.symmetrize(np.moveaxis(cov, -1, 0)))
+    cov = np.einsum("kib,kjb->bij", dev * h[:, None, :], dev)
+    cov += within.T.reshape(-1, d_out, d_out)
+    return mean, _gauss.symmetrize(cov)
 
 
 class RowTerms(NamedTuple):
@@ -490,11 +517,7 @@ def _centred_cov(rt: RowTerms, x: np.ndarray) -> np.ndarray:
     h = np.exp(log_p - log_p.max(axis=0))
     h /= h.sum(axis=0)
     mu = v[nw:].reshape(k, -1, x.shape[0])  # (K, D_out, B)
-    d_out = mu.shape[1]
-    dev = mu - np.einsum("kb,kob->ob", h, mu)
-    cov = np.einsum("kib,kjb->bij", dev * h[:, None, :], dev)
-    cov += (h.T @ rt.cond_cov).reshape(-1, d_out, d_out)
-    return _gauss.symmetrize(cov)
+    return _centred_moments(h, mu, rt.cond_cov.T @ h)[1]
 
 
 def moments_row(rt: RowTerms, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
