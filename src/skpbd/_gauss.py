@@ -412,19 +412,22 @@ def _cholesky_with_inverse(
         If a matrix is not finite or not positive definite.
     """
     d = cov.shape[-1]
+    lead = cov.shape[:-2]
     template = _augmented_template(d, d)
-    aug = np.array(np.broadcast_to(template, cov.shape[:-2] + template.shape))
+    aug = np.empty(lead + template.shape)
+    aug[...] = template
     aug[..., :d, :d] = cov
     try:
         factor = np.linalg.cholesky(aug)
     except np.linalg.LinAlgError:
         factor = None
     if factor is not None:
-        chol = factor[..., :d, :d]
         # The pivots are positive after a successful factorization, so the
         # log-determinants are finite unless an entry overflowed or was infinite.
-        log_det = 2.0 * np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(axis=-1)
+        step = 2 * d + 1  # the diagonal of the leading block, as a strided view
+        pivots = factor.reshape(lead + (4 * d * d,))[..., : d * step : step]
+        log_det = 2.0 * np.log(pivots).sum(axis=-1)
         if np.isfinite(log_det.sum()):
-            return chol, factor[..., d:, :d], log_det
+            return factor[..., :d, :d], factor[..., d:, :d], log_det
     chol = cholesky(cov, name=name)  # raises with the precise message
     return chol, np.swapaxes(inv_cholesky(chol), -1, -2), log_det_from_cholesky(chol)

@@ -44,64 +44,91 @@ Implementation notes:
 
 from __future__ import annotations
 
-from functools import cached_property
+import functools
 
 import numpy as np
-from sklearn.utils.validation import check_is_fitted
+from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr
 from .._validation import check_array_finite, check_real, fast_rows
 from ..frames import _check_and_invert
-from ._em import BaseMixture, ConditionalMixture, _logsumexp_rows
-from ._gmm import _CANCELLATION_LIMIT, GMM
+from ._em import (
+    BaseMixture,
+    ConditionalMixture,
+    _exp_normalize_columns,
+    _logsumexp_rows,
+)
+from ._gmm import _BLOCK_ELEMENTS, _CANCELLATION_LIMIT, GMM
+
+
+@functools.cache
+def _upper_layout(dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Index helpers for the upper triangle of ``dim x dim`` symmetric matrices.
+
+    Returns the flat positions of the upper-triangle entries (row-major), the
+    factor ``-1/2`` (diagonal) or ``-1`` (off-diagonal) that turns ``sum_ab
+    Lambda_ab z_a z_b`` over the triangle into ``-z^T Lambda z / 2``, and for
+    every entry of a full matrix its position in the triangle.
+    """
+    i, j = np.triu_indices(dim)
+    position = np.empty((dim, dim), dtype=np.intp)
+    position[i, j] = np.arange(len(i))
+    position[j, i] = np.arange(len(i))
+    return i * dim + j, np.where(i == j, -0.5, -1.0), position.ravel()
 
 
 class _FrameData:
-    """Every frame's joint data ``[x, y^(j)]`` side by side, centred: (N, P * Dj).
+    """Every frame's joint data ``[x, y^(j)]``, centred, and its EM features.
 
-    ``features_t`` holds ``[1, z, upper(z z^T)]`` of every sample (frame after frame
-    for the last two): the M-step's weighted counts, means and second moments, and
-    the E-step's quadratic forms, are each one matrix product with it. Centring on
-    the data mean keeps the one-pass moments and the expanded quadratic forms
-    accurate (as in the GMM); with one frame the centred data are the GMM's.
+    ``features_t`` (1 + P Dj + P T, N), ``T = Dj (Dj + 1) / 2``, holds ``[1, z,
+    upper(z z^T)]`` of every sample (frame after frame for the last two), samples
+    last: the M-step's weighted counts, means and second moments, and the
+    E-step's quadratic forms, are each one matrix product with it (sample-last
+    and contiguous, both products run about twice as fast as with the
+    sample-first layout, measured at N = 2000). It is filled in place, without
+    temporaries of its size. Centring on the data mean keeps the one-pass
+    moments and the expanded quadratic forms accurate (as in the GMM); with one
+    frame the centred data are the GMM's.
+
+    ``centered_t`` (P, Dj, N) is the centred data (a view of the features) and
+    ``shift`` (P, Dj) the mean that was subtracted.
     """
 
     def __init__(self, Z: np.ndarray, n_in: int, n_frames: int):
         n = Z.shape[0]
-        x = Z[:, :n_in]
-        local = Z[:, n_in:].reshape(n, n_frames, -1)
-        joint = np.concatenate(
-            [np.broadcast_to(x[:, None, :], (n, n_frames, n_in)), local], axis=2
-        )
-        self.n_frames = n_frames
-        self.dim = joint.shape[2]
-        joint = joint.reshape(n, -1)
-        self.shift = joint.mean(axis=0)
-        self.centered = joint - self.shift
-        self.upper = np.triu_indices(self.dim)
-        # -z^T Lambda z / 2 = sum over the upper triangle of -(1/2 or 1) Lambda_ab
-        # z_a z_b.
-        self.half_pair_factor = np.where(self.upper[0] == self.upper[1], -0.5, -1.0)
-        # Position in the upper triangle of every entry (a, b) of a full matrix.
-        position = np.empty((self.dim, self.dim), dtype=np.intp)
-        position[self.upper] = np.arange(len(self.upper[0]))
-        position.T[self.upper] = np.arange(len(self.upper[0]))
-        self.full_from_upper = position.ravel()
+        p, q = n_frames, n_in
+        d = (Z.shape[1] - q) // p
+        dj = q + d
+        self.n_frames, self.dim, self.n_samples = p, dj, n
+        self.upper_flat, self.half_pair_factor, self.full_from_upper = _upper_layout(dj)
+        t = len(self.upper_flat)
+        feats = np.empty((1 + p * dj + p * t, n))
+        feats[0] = 1.0
+        z_t = Z.T.copy()  # contiguous rows: the mean and the centring run 2-3x faster
+        mean = z_t.mean(axis=1)
+        z = feats[1 : 1 + p * dj].reshape(p, dj, n)
+        np.subtract(z_t[:q], mean[:q, None], out=z[:, :q])
+        np.subtract(z_t[q:].reshape(p, d, n), mean[q:].reshape(p, d, 1), out=z[:, q:])
+        # Upper-triangle products z_a z_b (b >= a), a row block per a.
+        products = feats[1 + p * dj :].reshape(p, t, n)
+        start = 0
+        for a in range(dj):
+            stop = start + dj - a
+            np.multiply(z[:, a : a + 1], z[:, a:], out=products[:, start:stop])
+            start = stop
+        self.features_t = feats
+        self.centered_t = z
+        self.shift = np.empty((p, dj))
+        self.shift[:, :q] = mean[:q]
+        self.shift[:, q:] = mean[q:].reshape(p, d)
+        self._scratch = None
 
-    @cached_property
-    def features_t(self) -> np.ndarray:
-        """``[1, z, upper(z z^T)]`` per sample, samples last: (1 + P*Dj + P*T, N).
-
-        Sample-last and contiguous, both products with the responsibilities
-        and with the E-step weights run about twice as fast as with the
-        sample-first layout (measured, N = 2000).
-        """
-        n = len(self.centered)
-        i, j = self.upper
-        z_t = np.ascontiguousarray(self.centered.T)
-        by_frame = z_t.reshape(self.n_frames, self.dim, n)
-        products = (by_frame[:, i] * by_frame[:, j]).reshape(-1, n)
-        return np.concatenate([np.ones((1, n)), z_t, products])
+    def scratch(self, k: int) -> np.ndarray:
+        """A (K, N) work array kept between EM iterations (fresh large
+        allocations page-fault on every iteration)."""
+        if self._scratch is None or self._scratch.shape[0] != k:
+            self._scratch = np.empty((k, self.n_samples))
+        return self._scratch
 
 
 # Value of the constant row appended to every stacked system (see
@@ -373,13 +400,25 @@ class TPGMM(BaseMixture):
                 "y must hold the local observations, shape (N, P, D), or one "
                 f"frame's outputs, shape (N, D) or (N,); got shape {y.shape}."
             )
+        # X goes through scikit-learn's validation (feature names, counts); the
+        # tensor y, which scikit-learn's does not take, is checked here.
+        X = validate_data(self, X, dtype=np.float64, ensure_min_samples=1)
         n, p, d = y.shape
-        Z = super()._fit_data(X, y.reshape(n, p * d))
+        if n != X.shape[0]:
+            raise ValueError(
+                f"y has {n} samples (axis 0) but X has {X.shape[0]}; pass one row "
+                "of local observations per row of X."
+            )
+        y = y.reshape(n, p * d)
+        # A finite sum proves every entry finite; only otherwise look at each.
+        if not np.isfinite(y.sum()) and not np.isfinite(y).all():
+            raise ValueError("y contains NaN or infinite values.")
         self.n_frames_ = p
         self.n_outputs_ = d
+        self._y_ndim = 2
         self._n_joint = self.n_features_in_ + d
         self._output_names = [f"y{j}" for j in range(d)]
-        return Z
+        return np.hstack([X, y])
 
     def _joint_rows(self, X, y) -> np.ndarray:
         """Validated ``[X, y^(1), ..., y^(P)]`` rows for scoring."""
@@ -410,65 +449,106 @@ class TPGMM(BaseMixture):
     def _m_step(self, data, resp):
         """M-step, eq. 6.0.2-6.0.4, then regularization (eq. 2.1.1-2.1.2)."""
         k, p, dj = resp.shape[1], data.n_frames, data.dim
-        sums = (data.features_t @ resp).T  # counts, first and second moments at once
+        # Counts, first and second moments of every frame at once, (K, F).
+        sums = resp.T @ data.features_t.T
         nk = sums[:, 0] + 10 * np.finfo(float).eps
         sums /= nk[:, None]
         means_c = sums[:, 1 : 1 + p * dj].reshape(k, p, dj)
         second = sums[:, 1 + p * dj :].reshape(k, p, -1)
-        cov = second[..., data.full_from_upper].reshape(k, p, dj, dj)
+        cov = np.take(second, data.full_from_upper, axis=2).reshape(k, p, dj, dj)
         cov -= means_c[..., :, None] * means_c[..., None, :]
+        diag = cov.reshape(k, p, dj * dj)[..., :: dj + 1]  # a view
         # One-pass moments cancel for tight components far from the data centre:
         # recompute those from centred differences (same rule as the GMM).
-        var = np.maximum(np.diagonal(cov, axis1=-2, axis2=-1), 0.0)
-        bad = (means_c**2 > _CANCELLATION_LIMIT * (var + self.reg_covar)).any(-1)
+        spread = np.maximum(diag, 0.0)
+        spread += self.reg_covar
+        bad = np.square(means_c) > _CANCELLATION_LIMIT * spread
         if bad.any():
-            kk, pp = np.nonzero(bad)
-            z = data.centered.reshape(-1, p, dj)[:, pp, :]  # (N, B, Dj)
-            diff = (np.swapaxes(z, 0, 1) - means_c[kk, pp][:, None, :]) * np.sqrt(
-                resp[:, kk].T
-            )[:, :, None]
-            cov[kk, pp] = np.swapaxes(diff, 1, 2) @ diff / nk[kk, None, None]
-        cov = _gauss.tikhonov(cov, self.reg_covar)  # symmetric by construction
+            kk, pp = np.nonzero(bad.any(axis=-1))
+            diff = data.centered_t[pp] - means_c[kk, pp][:, :, None]  # (B, Dj, N)
+            diff *= np.sqrt(resp[:, kk].T)[:, None, :]
+            cov[kk, pp] = diff @ np.swapaxes(diff, 1, 2) / nk[kk, None, None]
+        diag += self.reg_covar  # eq. 2.1.2, in place; symmetric by construction
         if self.eigenvalue_floor is not None:
             cov = _gauss.eigenvalue_floor(cov, self.eigenvalue_floor)
-        chol = _gauss.cholesky(cov, name="component covariance")
-        factor = np.swapaxes(_gauss.inv_cholesky(chol), -1, -2)  # U = L^{-T}
         self.weights_ = nk / nk.sum()
-        self.means_ = means_c + data.shift.reshape(p, dj)
-        self.covariances_ = cov
-        self.precisions_cholesky_ = factor
-        self.precisions_ = factor @ np.swapaxes(factor, -1, -2)
+        self.means_ = means_c + data.shift
+        self._set_covariances(cov)
 
-    def _weighted_log_prob(self, data):
-        """``log pi_k + sum_j log N(z^(j) | mu_k^(j), Sigma_k^(j))``, (N, K).
+    def _set_covariances(self, cov):
+        """``covariances_`` and the factors derived from them (one LAPACK call)."""
+        _, factor, log_det = _gauss._cholesky_with_inverse(
+            cov, name="component covariance"
+        )
+        self.covariances_ = cov
+        self.precisions_cholesky_ = np.ascontiguousarray(factor)  # U = L^{-T}
+        self.precisions_ = factor @ np.swapaxes(factor, -1, -2)
+        self._log_det_precision = -log_det.sum(axis=1)  # (K,), over the frames
+
+    def _blocks(self, data):
+        """Yield ``(columns, log pi_k + sum_j log N(z^(j) | mu_kj, Sigma_kj))``.
 
         Eq. 6.0.1 in the log domain. The Mahalanobis distances of all frames,
         ``sum_j (z_j - m_kj)^T Lambda_kj (z_j - m_kj)``, expand into one matrix
-        product of the data features ``[1, z, upper(z z^T)]`` with the weights
-        ``[m^T Lambda m, -2 Lambda m, (1|2) Lambda_ab]`` (centred coordinates),
+        product of the weights ``[m^T Lambda m, -2 Lambda m, (1|2) Lambda_ab]``
+        with the data features ``[1, z, upper(z z^T)]`` of the centred data,
         scaled by -1/2 and with the constant of the log-density on the first.
+        The (K, block) arrays, samples last, are views of one work array reused
+        across iterations, each small enough to stay in cache while the caller
+        normalizes it.
         """
         k, p, dj = self.means_.shape
         lam = self.precisions_
-        centre = self.means_ - data.shift.reshape(p, dj)
-        eta = np.einsum("kpij,kpj->kpi", lam, centre)
-        i, j = data.upper
-        diag = np.diagonal(self.precisions_cholesky_, axis1=-2, axis2=-1)
-        log_det_prec = 2.0 * np.log(np.abs(diag)).sum(axis=(1, 2))
+        centre = self.means_ - data.shift
+        eta = (lam @ centre[..., None])[..., 0]  # (K, P, Dj)
         with np.errstate(divide="ignore"):
             log_w = np.log(self.weights_)
-        const = log_w + 0.5 * (log_det_prec - p * dj * _gauss.LOG_2PI)
-        # -maha / 2 + const as one product: the constant rides on the ones column.
-        weights = np.empty((k, data.features_t.shape[0]))
+        const = log_w + 0.5 * (self._log_det_precision - p * dj * _gauss.LOG_2PI)
+        feats = data.features_t
+        weights = np.empty((k, feats.shape[0]))
         weights[:, 0] = const - 0.5 * np.einsum("kpi,kpi->k", eta, centre)
         weights[:, 1 : 1 + p * dj] = eta.reshape(k, -1)
-        weights[:, 1 + p * dj :] = (lam[..., i, j] * data.half_pair_factor).reshape(
-            k, -1
+        np.multiply(
+            np.take(lam.reshape(k, p, dj * dj), data.upper_flat, axis=2),
+            data.half_pair_factor,
+            out=weights[:, 1 + p * dj :].reshape(k, p, -1),
         )
-        log_prob = weights @ data.features_t  # (K, N)
-        # maha >= 0: clip what the rounding of the expanded form pushed above const.
-        np.minimum(log_prob, const[:, None], out=log_prob)
-        return log_prob.T
+        const = const[:, None]
+        out = data.scratch(k)
+        step = max(256, _BLOCK_ELEMENTS // k)
+        for start in range(0, data.n_samples, step):
+            cols = slice(start, start + step)
+            block = out[:, cols]
+            np.matmul(weights, feats[:, cols], out=block)
+            # maha >= 0: clip what the rounding of the expanded form pushed above.
+            np.minimum(block, const, out=block)
+            yield cols, block
+
+    def _weighted_log_prob(self, data):
+        """``log pi_k + sum_j log N(z^(j) | mu_k^(j), Sigma_k^(j))``, (N, K)."""
+        out = np.empty((self.n_components, data.n_samples))
+        for cols, block in self._blocks(data):
+            out[:, cols] = block
+        return out.T
+
+    def _e_step(self, data) -> tuple[np.ndarray, np.ndarray]:
+        """Log-normalizer (N,) and responsibilities (N, K) (eq. 6.0.1), normalized
+        block by block while in cache; the responsibilities are a view of the
+        work array, valid until the next E-step."""
+        log_norm = np.empty(data.n_samples)
+        for cols, block in self._blocks(data):
+            total, peak = _exp_normalize_columns(block)
+            log_norm[cols] = np.log(total) + peak
+            block /= total
+        return log_norm, data.scratch(self.n_components).T
+
+    def _log_likelihood(self, data) -> np.ndarray:
+        """``log p(z)`` per sample (eq. 6.0.1), block by block."""
+        out = np.empty(data.n_samples)
+        for cols, block in self._blocks(data):
+            total, peak = _exp_normalize_columns(block)
+            out[cols] = np.log(total) + peak
+        return out
 
     def _n_parameters(self) -> int:
         """``K - 1`` weights and, per component and frame, a mean and a full
@@ -481,13 +561,12 @@ class TPGMM(BaseMixture):
             "weights_": self.weights_.copy(),
             "means_": self.means_.copy(),
             "covariances_": self.covariances_.copy(),
-            "precisions_cholesky_": self.precisions_cholesky_.copy(),
-            "precisions_": self.precisions_.copy(),
         }
 
     def _set_state(self, state: dict) -> None:
-        for key, value in state.items():
-            setattr(self, key, value)
+        self.weights_ = state["weights_"]
+        self.means_ = state["means_"]
+        self._set_covariances(state["covariances_"])
         with np.errstate(divide="ignore"):
             self._log_weights_ = np.log(self.weights_)
         self._row_log_const_ = (
@@ -521,18 +600,17 @@ class TPGMM(BaseMixture):
         white = np.concatenate(
             [white.reshape(k, p * dj, p * dj), np.zeros((k, 1, p * dj))], axis=1
         )
-        # Entry (j, a, b) of the inverse frames lands in row q + a of frame j's
-        # block, in column b for b < D (A^{-1}); -A^{-1} b enters the last column
-        # with a minus sign, as U^T c with c = A^{-1} b. The last rows [0, 1] of
-        # the inverse frames enter nowhere.
-        basis = np.zeros((p, d + 1, d + 1, p, dj, dj + 1))
-        for j in range(p):
-            for a in range(d):
-                for b in range(d):
-                    basis[j, a, b, j, q + a, b] = 1.0
-                basis[j, a, d, j, q + a, dj] = -1.0
-        basis = basis.reshape(p * (d + 1) ** 2, 1, p * dj, dj + 1)
-        linear = white @ basis  # (P * (D+1)**2, K, rows, Dj + 1)
+        # Entry (j, a, b) of the inverse frames multiplies column q + a of frame
+        # j's white block: into column b of B for b < D (A^{-1}), and with a minus
+        # sign into the last column for b = D, as U^T c with c = A^{-1} b. The
+        # last rows [0, 1] of the inverse frames enter nowhere.
+        rows = p * dj + 1
+        columns = white.reshape(k, rows, p, dj)[..., q:].transpose(2, 3, 0, 1)
+        linear = np.zeros((p, d + 1, d + 1, k, rows, dj + 1))
+        for b in range(d):
+            linear[:, :d, b, :, :, b] = columns
+        linear[:, :d, d, :, :, dj] = -columns
+        linear = linear.reshape(p * (d + 1) ** 2, k, rows, dj + 1)
         # Constant: the inputs pass through every frame unchanged, U^T mu in the
         # last column, and the guard row.
         design = np.zeros((p, dj, dj + 1))
@@ -541,7 +619,7 @@ class TPGMM(BaseMixture):
         const[:, :-1, dj] += np.einsum("kpij,kpj->kpi", u_t, self.means_).reshape(k, -1)
         const[:, -1, dj] = _PIVOT_GUARD
         linear[(d + 1) ** 2 - 1] = const  # the corner of the first inverse frame
-        size = (len(linear), k * (p * dj + 1) * (dj + 1))
+        size = (len(linear), k * rows * (dj + 1))
         return np.concatenate(
             [np.swapaxes(linear, -1, -2).reshape(size), linear.reshape(size)], axis=1
         )
