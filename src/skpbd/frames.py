@@ -181,9 +181,9 @@ def _check_and_invert(
 def _invert_if_clearly_valid(frames: np.ndarray, d: int) -> np.ndarray | None:
     """The inverse frames if three cheap tests prove the stack valid, else None.
 
-    The tests: every last row is ``[0, ..., 0, 1]``, the LU inversion succeeds,
-    and ``sum ||H||_F^2 * sum ||H^{-1}||_F^2`` over the stack is below the
-    singularity limit of :func:`_invert_checked`. That product bounds every
+    The tests: every last row is ``[0, ..., 0, 1]`` (bitwise), the LU inversion
+    succeeds, and ``sum ||H||_F^2 * sum ||H^{-1}||_F^2`` over the stack is below
+    the singularity limit of :func:`_invert_checked`. That product bounds every
     frame's squared condition number ``||A||_F^2 ||A^{-1}||_F^2`` from above
     (``A`` is a block of ``H``, ``A^{-1}`` of ``H^{-1}``), and it is NaN or
     infinite when an entry of a frame or of its inverse is, so passing it proves
@@ -192,7 +192,10 @@ def _invert_if_clearly_valid(frames: np.ndarray, d: int) -> np.ndarray | None:
     :func:`_diagnose_and_invert`, which decides frame by frame and names the
     culprit.
     """
-    if (frames[..., d, :] != _bottom_row(d)).any():
+    # Bitwise equality of the last rows with [0, ..., 0, 1] (4x cheaper than an
+    # element-wise test); a row that differs only by a -0.0 goes to the diagnosis.
+    count = frames.size // (d + 1) ** 2
+    if frames[..., d, :].tobytes() != _bottom_row(d).tobytes() * count:
         return None
     try:
         inverse = np.linalg.inv(frames)

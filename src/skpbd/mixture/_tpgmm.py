@@ -237,14 +237,16 @@ def _moments(h, mu, cond_cov, return_cov):
     return mean, cov
 
 
-def _moments_one(factor, x, n_out, log_const):
+def _moments_one(factor, x, n_out, log_const, out):
     """:func:`_product_gmr_terms` then GMR for one query, in few numpy calls.
 
     ``factor`` (K, Dj + 1 + D, Dj + 1 + D), ``x`` (n_in,); the same formulas as
-    :func:`_input_weights` and :func:`_moments`. Returns mean (D,), cov (D, D).
+    :func:`_input_weights` and :func:`_moments`. Writes ``[mean, vec(cov)]``
+    into ``out`` (D + D**2,).
     """
     d = n_out
-    dj = factor.shape[-1] - 1 - d
+    m = factor.shape[-1]
+    dj = m - 1 - d
     v = np.empty(dj - d + 1)
     np.negative(x, out=v[:-1])
     v[-1] = 1.0
@@ -253,19 +255,24 @@ def _moments_one(factor, x, n_out, log_const):
     r = v @ factor[:, d : dj + 1, :dj]
     mu = (x_oo @ r[:, :d, None])[:, :, 0]  # eq. 3.0.3
     white = r[:, d:]
-    diag_in = np.diagonal(factor[:, d:dj, d:dj], axis1=1, axis2=2)
-    log_p = np.add.reduce(np.log(diag_in) - 0.5 * white * white, axis=1)
+    # log|L_II| - |s_I - L_II^T x|^2 / 2, the diagonal of L_II as a strided view.
+    log_p = np.log(
+        factor.reshape(len(factor), -1)[:, d * (m + 1) : dj * (m + 1) : m + 1]
+    )
+    log_p -= 0.5 * white * white
+    log_p = np.add.reduce(log_p, axis=1)
     log_p += log_const
-    h = np.exp(log_p - np.maximum.reduce(log_p))  # eq. 3.0.5
+    log_p -= np.maximum.reduce(log_p)
+    h = np.exp(log_p, out=log_p)  # eq. 3.0.5
     h /= np.add.reduce(h)
-    mean = h @ mu  # eq. 3.0.8
+    mean = np.matmul(h, mu, out=out[:d])  # eq. 3.0.8
     # Eq. 3.0.14: sum_i (sqrt(h_i) [L_OO^{-T}, d_i]) (...)^T in one product.
     stack = np.empty((len(h), d + 1, d))
     stack[:, :d] = np.swapaxes(x_oo, 1, 2)
-    stack[:, d] = mu - mean
+    np.subtract(mu, mean, out=stack[:, d])
     stack *= np.sqrt(h)[:, None, None]
     stack = stack.reshape(-1, d)
-    return mean, stack.T @ stack
+    np.matmul(stack.T, stack, out=out[d:].reshape(d, d))
 
 
 class TPGMM(BaseMixture):
@@ -787,26 +794,29 @@ class TPGMM(BaseMixture):
         cov : ndarray of shape (N, D, D)
             Only when ``return_cov`` is True.
         """
-        mean, cov = self._regress_in(X, frames, return_cov)
+        mean, cov, _ = self._regress_in(X, frames, return_cov)
         if self._y_ndim == 1:
             mean = mean[:, 0]
         return (mean, cov) if return_cov else mean
 
     def _regress_in(self, X, frames, return_cov: bool):
-        """Validated GMR mean (N, D) and covariance (N, D, D) or None."""
+        """Validated GMR mean (N, D), covariance (N, D, D) or None, and the
+        :meth:`transform` rows if the one-query lane packed them (else None)."""
         if not hasattr(self, "_situation_map_"):
             check_is_fitted(self)
         self._require_outputs()
         X = fast_rows(self, X, self.n_features_in_)
         n, d = X.shape[0], self.n_outputs_
+        rows = None
         if frames is None and self.n_frames_ == 1:
             mean, cov = super()._regress(X, return_cov)
         else:
             inverse = self._check_frames(frames, n)[1]
             if n == 1:  # the online lane: one control tick
                 factor = self._factor(inverse.reshape(inverse.shape[-3:]))
-                mean, cov = _moments_one(factor, X[0], d, self._row_log_const_)
-                mean, cov = mean[None], cov[None]
+                rows = np.empty((1, d + d * d))
+                _moments_one(factor, X[0], d, self._row_log_const_, rows[0])
+                mean, cov = rows[:, :d], rows[:, d:].reshape(1, d, d)
             else:
                 coef, cond_cov, log_norm = _product_gmr_terms(
                     self._factor(inverse), d, self._row_log_const_
@@ -818,7 +828,7 @@ class TPGMM(BaseMixture):
                 "the prediction is not finite: the frames are too ill-conditioned "
                 "for the fitted model (extreme scale or shear in A)."
             )
-        return mean, cov
+        return mean, cov, rows
 
     def predict_proba(self, X, frames=None) -> np.ndarray:
         """GMR input weights ``h_i(x)`` in a situation (eq. 3.0.5), shape (N, K).
@@ -858,8 +868,10 @@ class TPGMM(BaseMixture):
         ndarray of shape (N, D + D**2)
             ``[mean, vec(cov)]``, names from :meth:`get_feature_names_out`.
         """
-        mean, cov = self._regress_in(X, frames, True)
-        return np.concatenate([mean, cov.reshape(len(cov), -1)], axis=1)
+        mean, cov, rows = self._regress_in(X, frames, True)
+        if rows is None:
+            rows = np.concatenate([mean, cov.reshape(len(cov), -1)], axis=1)
+        return rows
 
     def fit_transform(self, X, y=None, frames=None) -> np.ndarray:
         """Fit on the local observations, then :meth:`transform` with ``frames``.
