@@ -224,3 +224,42 @@ def test_from_affine_errors():
         from_affine(np.eye(2), [np.nan, 0.0])
     with pytest.raises(ValueError, match=r"a: the matrix A of frame 1 .*singular"):
         from_affine(np.stack([np.eye(2), np.zeros((2, 2))]), np.zeros((2, 2)))
+
+
+# The checks run a cheap whole-stack test first and decide frame by frame only
+# when it fails; every outcome must be the same as the frame-by-frame decision.
+def test_large_translations_pass_the_frame_by_frame_test():
+    """||b|| ~ 1e9 makes the whole-stack bound fail; the frames are still fine."""
+    frames = _good_frames()
+    frames[2, 1, :2, 2] = [3e9, -1e9]
+    inv = invert(frames)
+    np.testing.assert_allclose(
+        frames @ inv, np.broadcast_to(np.eye(3), frames.shape), atol=1e-6
+    )
+    np.testing.assert_allclose(inv[2, 1, :2, :2], np.linalg.inv(frames[2, 1, :2, :2]))
+
+
+def test_negative_zero_in_the_last_row_is_accepted():
+    frames = _good_frames()
+    frames[0, 0, 2, 1] = -0.0
+    np.testing.assert_array_equal(check_frames(frames), frames)
+    np.testing.assert_allclose(
+        project(np.ones((5, 2)), frames), project(np.ones((5, 2)), _good_frames())
+    )
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_non_finite_translation_only(value):
+    """A bad b alone (A fine) is found and named, not reported as singular."""
+    frames = _good_frames()
+    frames[1, 2, 1, 2] = value
+    with pytest.raises(ValueError, match=r"sample 1, frame 2 contains NaN"):
+        check_frames(frames)
+
+
+def test_overflowing_inverse_is_refused():
+    """Tiny A (1e-200): the inverse overflows; refused as singular, not NaN."""
+    frames = _good_frames(n=2, p=1)
+    frames[1, 0, :2, :2] = 1e-200 * np.eye(2)
+    with pytest.raises(ValueError, match=r"sample 1, frame 0 .*singular"):
+        check_frames(frames)

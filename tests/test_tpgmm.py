@@ -139,6 +139,33 @@ def test_em_iteration_matches_brute_force(task_data):
     np.testing.assert_allclose(tp.score_samples(X, local), log_norm, rtol=1e-10)
 
 
+def test_em_step_recentres_tight_components_far_from_the_data_centre():
+    """Two clusters 1 apart with spread 1e-5 in frame 2: the one-pass moments
+    about the data centre would lose ~6 digits of the covariances (0.25 - 0.25);
+    the M-step recomputes them from centred differences, so they still match the
+    brute-force EM step to 1e-9."""
+    rng = np.random.default_rng(5)
+    n, k = 200, 2
+    t = np.linspace(0, 1, n)
+    side = (t >= 0.5).astype(float)
+    first = np.column_stack([np.sin(3 * t), np.cos(3 * t)]) + 0.01 * rng.normal(
+        size=(n, 2)
+    )
+    second = np.column_stack([side, -side]) + 1e-5 * rng.normal(size=(n, 2))
+    X, local = t[:, None], np.stack([first, second], axis=1)
+    Z_frames = np.concatenate([np.repeat(X[:, None], 2, axis=1), local], axis=2)
+    resp = np.eye(k)[(np.arange(n) * k) // n]  # the 'time' init
+    params = _brute_force_em_step(Z_frames, resp, 1e-12)
+    for _ in range(2):
+        resp, _ = _brute_force_resp(Z_frames, *params)
+        params = _brute_force_em_step(Z_frames, resp, 1e-12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        tp = TPGMM(n_components=k, max_iter=2, tol=0.0, reg_covar=1e-12).fit(X, local)
+    np.testing.assert_allclose(tp.means_, params[1], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(tp.covariances_, params[2], rtol=1e-9, atol=1e-20)
+
+
 def test_score_without_y_integrates_the_outputs_out(fitted, task_data):
     X = task_data.X[:50]
     q = 1
@@ -327,6 +354,23 @@ def test_transform_and_feature_names(fitted):
         "cov_y1_y0",
         "cov_y1_y1",
     ]
+
+
+def test_one_query_lane_matches_the_batch(fitted, task_data):
+    """The online lane (one row) and the batched path give the same rows."""
+    t = np.linspace(0, 1, 6)[:, None]
+    moving = task_data.task.sample_frames(6, random_state=8)
+    for frames in (_situation(), moving):
+        rows = fitted.transform(t, frames)
+        for n in range(6):
+            one = frames if frames.ndim == 3 else frames[n : n + 1]
+            row = fitted.transform(t[n : n + 1], one)
+            assert row.shape == (1, 6) and row.flags.c_contiguous
+            np.testing.assert_allclose(row[0], rows[n], rtol=1e-12, atol=1e-15)
+            mean, cov = fitted.predict(t[n : n + 1], one, return_cov=True)
+            np.testing.assert_array_equal(mean[0], row[0, :2])
+            np.testing.assert_array_equal(cov[0], row[0, 2:].reshape(2, 2))
+            np.testing.assert_array_equal(cov[0], cov[0].T)  # exactly symmetric
 
 
 def test_engine_features(task_data, capsys):

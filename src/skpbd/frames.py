@@ -81,9 +81,10 @@ def _invert_checked(mats: np.ndarray, name: str, d: int) -> np.ndarray:
     # stack (two calls) settles the usual case, the per-frame values name a culprit.
     total = np.vdot(a, a) * np.vdot(a_inv, a_inv)
     if not total < limit:
-        kappa2 = np.einsum("...ij,...ij->...", a, a) * np.einsum(
-            "...ij,...ij->...", a_inv, a_inv
-        )
+        with np.errstate(over="ignore", invalid="ignore"):  # 0 * inf: refused
+            kappa2 = np.einsum("...ij,...ij->...", a, a) * np.einsum(
+                "...ij,...ij->...", a_inv, a_inv
+            )
         if not kappa2.max() < limit:  # also catches NaN from overflow
             index = _first_bad(~(kappa2 < limit))
             raise ValueError(

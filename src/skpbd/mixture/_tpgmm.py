@@ -140,6 +140,9 @@ _PIVOT_GUARD = 1e8
 # exp() of arguments below about -708 takes numpy's slow subnormal path; weights
 # that small are zero to every digit that GMR keeps (same floor as the engine).
 _EXP_FLOOR = -700.0
+# Added to every component's weighted count (as in the GMM), so that an empty
+# component keeps a positive weight and finite log-weight.
+_TINY_COUNT = 10 * np.finfo(float).eps
 
 
 def _product_gmr_terms(factor: np.ndarray, n_out: int, log_const: np.ndarray):
@@ -458,7 +461,7 @@ class TPGMM(BaseMixture):
         k, p, dj = resp.shape[1], data.n_frames, data.dim
         # Counts, first and second moments of every frame at once, (K, F).
         sums = resp.T @ data.features_t.T
-        nk = sums[:, 0] + 10 * np.finfo(float).eps
+        nk = sums[:, 0] + _TINY_COUNT
         sums /= nk[:, None]
         means_c = sums[:, 1 : 1 + p * dj].reshape(k, p, dj)
         second = sums[:, 1 + p * dj :].reshape(k, p, -1)
@@ -478,19 +481,29 @@ class TPGMM(BaseMixture):
         diag += self.reg_covar  # eq. 2.1.2, in place; symmetric by construction
         if self.eigenvalue_floor is not None:
             cov = _gauss.eigenvalue_floor(cov, self.eigenvalue_floor)
-        self.weights_ = nk / nk.sum()
+        total = nk.sum()
+        self.weights_ = nk / total
+        self._log_weights_ = np.log(nk) - np.log(total)  # nk > 0
         self.means_ = means_c + data.shift
         self._set_covariances(cov)
 
+    def _apply_user_init(self) -> None:
+        super()._apply_user_init()
+        with np.errstate(divide="ignore"):  # weights_init may hold zeros
+            self._log_weights_ = np.log(self.weights_)
+
     def _set_covariances(self, cov):
-        """``covariances_`` and the factors derived from them (one LAPACK call)."""
+        """``covariances_`` and the factors derived from them (one LAPACK call),
+        with the constant of the summed log-densities, ``(log|Lambda_k| - P Dj
+        log 2 pi) / 2`` summed over the frames."""
         _, factor, log_det = _gauss._cholesky_with_inverse(
             cov, name="component covariance"
         )
+        p, dj = cov.shape[1:3]
         self.covariances_ = cov
-        self.precisions_cholesky_ = np.ascontiguousarray(factor)  # U = L^{-T}
+        self.precisions_cholesky_ = factor  # U = L^{-T}, a view
         self.precisions_ = factor @ np.swapaxes(factor, -1, -2)
-        self._log_det_precision = -log_det.sum(axis=1)  # (K,), over the frames
+        self._log_density_const = -0.5 * (log_det.sum(axis=1) + p * dj * _gauss.LOG_2PI)
 
     def _blocks(self, data):
         """Yield ``(columns, log pi_k + sum_j log N(z^(j) | mu_kj, Sigma_kj))``.
@@ -507,14 +520,12 @@ class TPGMM(BaseMixture):
         k, p, dj = self.means_.shape
         lam = self.precisions_
         centre = self.means_ - data.shift
-        eta = (lam @ centre[..., None])[..., 0]  # (K, P, Dj)
-        with np.errstate(divide="ignore"):
-            log_w = np.log(self.weights_)
-        const = log_w + 0.5 * (self._log_det_precision - p * dj * _gauss.LOG_2PI)
         feats = data.features_t
         weights = np.empty((k, feats.shape[0]))
-        weights[:, 0] = const - 0.5 * np.einsum("kpi,kpi->k", eta, centre)
-        weights[:, 1 : 1 + p * dj] = eta.reshape(k, -1)
+        eta = weights[:, 1 : 1 + p * dj].reshape(k, p, dj, 1)  # Lambda m, in place
+        np.matmul(lam, centre[..., None], out=eta)
+        const = self._log_weights_ + self._log_density_const
+        weights[:, 0] = const - 0.5 * np.einsum("kpi,kpi->k", eta[..., 0], centre)
         np.multiply(
             np.take(lam.reshape(k, p, dj * dj), data.upper_flat, axis=2),
             data.half_pair_factor,
@@ -546,7 +557,8 @@ class TPGMM(BaseMixture):
         for cols, block in self._blocks(data):
             total, peak = _exp_normalize_columns(block)
             log_norm[cols] = np.log(total) + peak
-            block /= total
+            np.reciprocal(total, out=total)
+            block *= total  # a multiplication is cheaper than a division
         return log_norm, data.scratch(self.n_components).T
 
     def _log_likelihood(self, data) -> np.ndarray:
@@ -574,6 +586,7 @@ class TPGMM(BaseMixture):
         self.weights_ = state["weights_"]
         self.means_ = state["means_"]
         self._set_covariances(state["covariances_"])
+        self.precisions_cholesky_ = np.ascontiguousarray(self.precisions_cholesky_)
         with np.errstate(divide="ignore"):
             self._log_weights_ = np.log(self.weights_)
         self._row_log_const_ = (
