@@ -175,11 +175,14 @@ def _product_gmr_terms(factor: np.ndarray, n_out: int, log_const: np.ndarray):
     """
     d = n_out
     dj = factor.shape[-1] - 1 - d
-    x_oo = factor[..., dj + 1 :, :d]  # L_OO^{-T}, upper triangular
-    rows = factor[..., d : dj + 1, :dj]  # [[L_IO, L_II], [s_O^T, s_I^T]]
-    mean_coef = x_oo @ np.swapaxes(rows[..., :d], -1, -2)
-    coef = np.concatenate([mean_coef, np.swapaxes(rows[..., d:], -1, -2)], axis=-2)
-    cond_cov = x_oo @ np.swapaxes(x_oo, -1, -2)
+    # Stacks of small matrices multiply 1.5-2x faster with contiguous operands
+    # (measured for 1000 of them, moving frames), hence the copies.
+    x_oo = np.ascontiguousarray(factor[..., dj + 1 :, :d])  # L_OO^{-T}, upper
+    x_oo_t = np.ascontiguousarray(np.swapaxes(x_oo, -1, -2))
+    # [[L_IO, L_II], [s_O^T, s_I^T]], transposed: (..., K, Dj, n_in + 1).
+    rows_t = np.ascontiguousarray(np.swapaxes(factor[..., d : dj + 1, :dj], -1, -2))
+    coef = np.concatenate([x_oo @ rows_t[..., :d, :], rows_t[..., d:, :]], axis=-2)
+    cond_cov = x_oo @ x_oo_t
     diag_in = np.diagonal(factor[..., d:dj, d:dj], axis1=-2, axis2=-1)
     return coef, cond_cov, log_const + np.log(diag_in).sum(axis=-1)
 
