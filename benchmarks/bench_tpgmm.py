@@ -78,7 +78,7 @@ def bench_fit(data, local, repeat):
     )
     _report(f"TPGMM.fit ({tp.n_iter_} EM iterations)", times["tpgmm"], goal=5.0)
     _report(f"GMM.fit, same rows global ({gmm.n_iter_} iterations)", times["gmm"])
-    _ratio("TPGMM fit time / GMM fit time", times["gmm"], times["tpgmm"])
+    _ratio("GMM fit time / TPGMM fit time (same rows)", times["gmm"], times["tpgmm"])
     per_tp = [t / tp.n_iter_ for t in times["tpgmm"]]
     per_gmm = [t / gmm.n_iter_ for t in times["gmm"]]
     _report("TPGMM per EM iteration", per_tp, scale=1e6, unit="us")

@@ -268,9 +268,8 @@ def _moments_one(factor, x, n_out, log_const, out):
     log_p -= 0.5 * white * white
     log_p = np.add.reduce(log_p, axis=1)
     log_p += log_const
-    log_p -= np.maximum.reduce(log_p)
-    h = np.exp(log_p, out=log_p)  # eq. 3.0.5
-    h /= np.add.reduce(h)
+    log_p -= np.logaddexp.reduce(log_p)  # log-domain normalization, eq. 3.0.5
+    h = np.exp(log_p, out=log_p)
     mean = np.matmul(h, mu, out=out[:d])  # eq. 3.0.8
     # Eq. 3.0.14: sum_i (sqrt(h_i) [L_OO^{-T}, d_i]) (...)^T in one product.
     stack = np.empty((len(h), d + 1, d))
