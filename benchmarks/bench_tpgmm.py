@@ -21,7 +21,10 @@ ratio of the medians next to the goal:
    covariances, product and GMR for each step and component).
 3. One online control tick with moving frames: new frames ``(1, 2, 3, 3)`` for
    one query -> product -> GMR mean and covariance -> ``LQRImpedance`` gains.
-   Goal: <= 60 us.
+   Goal: <= 60 us. Its parts are also timed alone: ``transform`` (the row the
+   gains take), ``predict`` (the same without scikit-learn's ``set_output``
+   wrapper) and ``gains``; the tick costs a few microseconds more than
+   ``transform`` + ``gains``, measured, as the two share the caches.
 4. DTW between two 200-step 2-D trajectories: ``dtw_path`` (row-wise min-plus
    scan) against the scalar double loop over the same cost matrix; and
    ``dtw_align`` of the 10 demonstrations onto the first.
@@ -173,19 +176,26 @@ def bench_tick(tp, data, repeat):
         n = state["n"] = (state["n"] + 1) % 64
         return tp.predict(queries[n], frames[n], return_cov=True)
 
+    def transform_only():
+        n = state["n"] = (state["n"] + 1) % 64
+        return tp.transform(queries[n], frames[n])
+
     row = tp.transform(queries[0], frames[0])
     times = interleaved(
         {
             "tick": tick,
+            "transform": transform_only,
             "predict": predict_only,
             "gains": lambda: lqr.gains(row),
         },
         repeat=repeat,
         number=2000,
     )
-    _report("one tick (transform + gains)", times["tick"], 60, 1e6, "us")
-    _report("  of which product + GMR (predict)", times["predict"], None, 1e6, "us")
-    _report("  of which LQRImpedance.gains", times["gains"], None, 1e6, "us")
+    us = {"scale": 1e6, "unit": "us"}
+    _report("one tick (transform + gains)", times["tick"], 60, **us)
+    _report("  TPGMM.transform alone", times["transform"], **us)
+    _report("  TPGMM.predict alone (no output wrapper)", times["predict"], **us)
+    _report("  LQRImpedance.gains alone", times["gains"], **us)
 
 
 def _dtw_loop(x, y):
