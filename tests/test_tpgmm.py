@@ -436,8 +436,31 @@ def test_bad_observations_are_refused(fitted, task_data):
     bad[7, 1, 0] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         TPGMM().fit(X, bad)
+    bad_x = X.copy()
+    bad_x[3, 0] = np.inf
+    with pytest.raises(ValueError, match="X contains NaN or infinity"):
+        TPGMM().fit(bad_x, local)
+    with pytest.raises(ValueError, match="y has 480 samples .* X has 479"):
+        TPGMM().fit(X[:-1], local)
+    with pytest.raises(ValueError, match="0 feature"):
+        TPGMM().fit(X[:, :0], local)
     with pytest.raises(ValueError, match="eigenvalue_floor"):
         TPGMM(eigenvalue_floor=-1.0).fit(X, local)
+
+
+def test_fit_inputs_follow_scikit_learn_validation(task_data):
+    """The plain-array lane of fit sets what validate_data sets: the feature count,
+    and no stale feature names after a DataFrame fit."""
+    pd = pytest.importorskip("pandas")
+    X, local = task_data.X, task_data.local
+    tp = TPGMM(n_components=2, max_iter=5, tol=1e-2).fit(
+        pd.DataFrame(X, columns=["time"]), local
+    )
+    assert list(tp.feature_names_in_) == ["time"] and tp.n_features_in_ == 1
+    tp.fit(X, local)
+    assert not hasattr(tp, "feature_names_in_") and tp.n_features_in_ == 1
+    as_list = TPGMM(n_components=2, max_iter=5, tol=1e-2).fit(X.tolist(), local)
+    np.testing.assert_array_equal(as_list.means_, tp.means_)
 
 
 def test_density_only_model():

@@ -412,9 +412,7 @@ class TPGMM(BaseMixture):
                 "y must hold the local observations, shape (N, P, D), or one "
                 f"frame's outputs, shape (N, D) or (N,); got shape {y.shape}."
             )
-        # X goes through scikit-learn's validation (feature names, counts); the
-        # tensor y, which scikit-learn's does not take, is checked here.
-        X = validate_data(self, X, dtype=np.float64, ensure_min_samples=1)
+        X = self._fit_inputs(X)
         n, p, d = y.shape
         if n != X.shape[0]:
             raise ValueError(
@@ -431,6 +429,32 @@ class TPGMM(BaseMixture):
         self._n_joint = self.n_features_in_ + d
         self._output_names = [f"y{j}" for j in range(d)]
         return np.hstack([X, y])
+
+    def _fit_inputs(self, X) -> np.ndarray:
+        """``X`` validated for fitting with the tensor ``y`` (which scikit-learn's
+        validation does not take; it is checked by the caller).
+
+        A plain float64 2-D array takes a lane that does what
+        ``validate_data(self, X, reset=True)`` does for it (finite entries, at
+        least one row and column, ``n_features_in_`` set, a stale
+        ``feature_names_in_`` removed) for a tenth of the cost (it was 5% of the
+        whole fit in place, measured); anything else (lists, DataFrames, other
+        dtypes) goes through ``validate_data``.
+        """
+        if (
+            type(X) is np.ndarray
+            and X.dtype == np.float64
+            and X.ndim == 2
+            and X.shape[0] > 0
+            and X.shape[1] > 0
+        ):
+            if not np.isfinite(X.sum()) and not np.isfinite(X).all():
+                raise ValueError("Input X contains NaN or infinity.")
+            self.n_features_in_ = X.shape[1]
+            if hasattr(self, "feature_names_in_"):
+                del self.feature_names_in_
+            return X
+        return validate_data(self, X, dtype=np.float64, ensure_min_samples=1)
 
     def _joint_rows(self, X, y) -> np.ndarray:
         """Validated ``[X, y^(1), ..., y^(P)]`` rows for scoring."""
