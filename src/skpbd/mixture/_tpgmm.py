@@ -638,20 +638,18 @@ class TPGMM(BaseMixture):
         k, p, dj = self.means_.shape
         d = self.n_outputs_
         q = dj - d
-        # White: U_kj^T on the diagonal blocks; the guard row stays zero.
+        rows = p * dj + 1
+        # White: U_kj^T in frame j's block of rows and columns; the guard row (the
+        # last) stays zero. Indexed (component, row, frame, local variable).
         u_t = np.swapaxes(self.precisions_cholesky_, -1, -2)
-        white = np.zeros((k, p, dj, p, dj))
-        frame = np.arange(p)
-        white[:, frame, :, frame, :] = np.swapaxes(u_t, 0, 1)
-        white = np.concatenate(
-            [white.reshape(k, p * dj, p * dj), np.zeros((k, 1, p * dj))], axis=1
-        )
+        white = np.zeros((k, rows, p, dj))
+        for j in range(p):
+            white[:, j * dj : (j + 1) * dj, j] = u_t[:, j]
         # Entry (j, a, b) of the inverse frames multiplies column q + a of frame
         # j's white block: into column b of B for b < D (A^{-1}), and with a minus
         # sign into the last column for b = D, as U^T c with c = A^{-1} b. The
         # last rows [0, 1] of the inverse frames enter nowhere.
-        rows = p * dj + 1
-        columns = white.reshape(k, rows, p, dj)[..., q:].transpose(2, 3, 0, 1)
+        columns = white[..., q:].transpose(2, 3, 0, 1)
         linear = np.zeros((p, d + 1, d + 1, k, rows, dj + 1))
         for b in range(d):
             linear[:, :d, b, :, :, b] = columns
@@ -659,10 +657,9 @@ class TPGMM(BaseMixture):
         linear = linear.reshape(p * (d + 1) ** 2, k, rows, dj + 1)
         # Constant: the inputs pass through every frame unchanged, U^T mu in the
         # last column, and the guard row.
-        design = np.zeros((p, dj, dj + 1))
-        design[:, :q, d:dj] = np.eye(q)
-        const = white @ design.reshape(p * dj, dj + 1)  # (K, rows, Dj + 1)
-        const[:, :-1, dj] += np.einsum("kpij,kpj->kpi", u_t, self.means_).reshape(k, -1)
+        const = np.zeros((k, rows, dj + 1))
+        const[..., d:dj] = white[..., :q].sum(axis=2)
+        const[:, :-1, dj] = np.einsum("kpij,kpj->kpi", u_t, self.means_).reshape(k, -1)
         const[:, -1, dj] = _PIVOT_GUARD
         linear[(d + 1) ** 2 - 1] = const  # the corner of the first inverse frame
         size = (len(linear), k * rows * (dj + 1))
