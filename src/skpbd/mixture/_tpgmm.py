@@ -21,20 +21,27 @@ Implementation notes:
   factor's exponent is ``|U_ij^T (M_j g - mu_i^(j) - c_j)|^2`` (``U U^T`` its
   precision). The whitened systems ``[U^T M_j, U^T (mu + c_j)]`` of all frames,
   stacked, are an affine function of the inverse frames, precomputed at fit time
-  (one matrix product per situation, or per query for moving frames); one
-  Cholesky factorization of their Gram matrix gives ``L`` with summed precision
-  ``L L^T`` and information ``L s``. With the outputs ordered first, ``L =
-  [[L_OO, 0], [L_IO, L_II]]`` holds GMR directly: ``Sigma^O|I = L_OO^{-T}
-  L_OO^{-1}``, slope ``-L_OO^{-T} L_IO^T``, offset ``L_OO^{-T} s_O``, and the
-  input marginal has precision ``L_II L_II^T`` (the Schur complement of
-  ``Lambda_OO``) and whitened mean ``s_I``. Per situation this costs one
-  Cholesky factorization and one ``D x D`` triangular inverse per component,
-  batched over components (and queries).
+  (one matrix product per situation, or per query for moving frames, gives
+  both operands of the Gram products); one Cholesky factorization of their Gram
+  matrix gives ``L`` with summed precision ``L L^T`` and information ``L s``.
+  With the outputs ordered first, ``L = [[L_OO, 0], [L_IO, L_II]]`` holds GMR
+  directly: ``Sigma^O|I = L_OO^{-T} L_OO^{-1}``, component mean ``L_OO^{-T}
+  (s_O - L_IO^T x)``, and the input marginal has precision ``L_II L_II^T`` (the
+  Schur complement of ``Lambda_OO``) and whitened mean ``s_I``. The Gram matrix
+  is factorized augmented by ``D`` rows ``[I_D, 0]`` (see
+  ``_gauss._augmented_template``), so that the same LAPACK call returns
+  ``L_OO^{-T}``: per situation, one Cholesky factorization batched over
+  components (and queries) and no separate inverse. GMR then runs on the factor
+  itself (no mixture-level terms are built per situation), in a lane of a few
+  dozen numpy calls for one query (the control tick).
 * The E-step sums the log-likelihoods of all frames (the product of eq. 6.0.1)
   by one matrix product of the weights ``[m^T Lambda m, -2 Lambda m, Lambda_ab]``
-  with the data features ``[1, z, upper(z z^T)]`` of the centred data; the M-step
-  takes the weighted counts, means and second moments from one matrix product
-  of the responsibilities with the same features.
+  with the data features ``[1, z, upper(z z^T)]`` of the centred data (built
+  once, in place), normalized in cache-sized blocks of a work array reused
+  across iterations; the M-step takes the weighted counts, means and second
+  moments from one matrix product of the responsibilities with the same
+  features, and the precision factors and log-determinants from one augmented
+  Cholesky factorization (``_gauss._cholesky_with_inverse``).
 * As in the report, each frame's Gaussian includes the inputs, so the input
   likelihood enters the E-step once per frame, and the product sharpens the
   input marginal (roughly ``Sigma^II / P``), which makes the GMR weights switch
@@ -124,8 +131,7 @@ class _FrameData:
         self._scratch = None
 
     def scratch(self, k: int) -> np.ndarray:
-        """A (K, N) work array kept between EM iterations (fresh large
-        allocations page-fault on every iteration)."""
+        """A (K, N) work array for the E-step, kept between EM iterations."""
         if self._scratch is None or self._scratch.shape[0] != k:
             self._scratch = np.empty((k, self.n_samples))
         return self._scratch
