@@ -286,7 +286,12 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
                 f"{self._means_shape()}. Set warm_start=False."
             )
         n_init = 1 if resume else self.n_init
-        rng = check_random_state(self.random_state)
+        # The 'time' split draws nothing: building a RandomState costs ~0.14 ms.
+        rng = (
+            None
+            if self.init_params == "time"
+            else check_random_state(self.random_state)
+        )
 
         best = (-np.inf, None, 0, False)
         for init in range(n_init):
