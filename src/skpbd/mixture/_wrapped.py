@@ -280,9 +280,12 @@ n_outputs_
 
     # ------------------------------------------------------------ regression
     def _after_fit(self) -> None:
-        super()._after_fit()
+        # A periodic model regresses through the lattice terms only; the plain
+        # GMR terms would be built for nothing.
         self._wrapped_terms_ = None
-        if self.n_outputs_ and self._periodic:
+        if not self._periodic:
+            super()._after_fit()
+        elif self.n_outputs_:
             n_in = self.n_features_in_
             self._wrapped_terms_ = self._wrapped_gmr_terms(
                 np.arange(n_in), np.arange(n_in, self._n_joint)
