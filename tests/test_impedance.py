@@ -106,6 +106,28 @@ def test_one_row_lane_equals_batch(d):
     _assert_gains_close(kp_list[0], kp[0], 1e-13)
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_one_row_lane_tolerates_rounding_asymmetry(d):
+    """A block that is symmetric only to rounding (1e-12 relative, under the
+    1e-8 tolerance) skips the bitwise fast path and gives the gains of its lower
+    triangle, as the batch does; feedforward rows are zeros of shape (1, D)."""
+    rng = np.random.default_rng(40 + d)
+    X, _, _ = _random_rows(rng, 3, d)
+    est = LQRImpedance(control_cost=0.05, feedforward=True).fit(X)
+    row = X[1:2].copy()
+    cov = row[0, d:].reshape(d, d)
+    cov[0, -1] *= 1.0 + 1e-12
+    assert cov.tobytes() != cov.T.tobytes()
+    kp1, kv1, ff1 = est.gains(row)
+    kp, kv, _ = est.gains(np.vstack([row, X[:1]]))
+    _assert_gains_close(kp1[0], kp[0], 1e-13)
+    _assert_gains_close(kv1[0], kv[0], 1e-13)
+    assert ff1.shape == (1, d) and not ff1.any()
+    cov[0, -1] *= 1.0 + 1e-6
+    with pytest.raises(ValueError, match="row 0: the covariance block is not sym"):
+        est.gains(row)
+
+
 def test_scalar_rows_have_ideal_damping():
     """D = 1: kp = sqrt(state_cost / (r var)), kv = sqrt(2 kp) (report 5.2)."""
     var = np.array([0.25, 0.01, 4.0])

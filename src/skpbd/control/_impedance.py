@@ -166,7 +166,6 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
         X = validate_data(self, X, dtype=np.float64)
         d = _n_dims_from_width(X.shape[1])
         self._set_costs(d)
-        self._transpose_index = np.arange(d * d).reshape(d, d).T.ravel()
         self.n_dims_ = d
         return self
 
@@ -212,9 +211,7 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
         X = fast_rows(self, X, self.n_features_in_)
         d = self.n_dims_
         if len(X) == 1 and self._closed_form and self.horizon == "infinite":
-            kp, kv = self._row_gains(X[0])
-            ff = np.zeros((1, d)) if self.feedforward else None
-            return ImpedanceGains(kp[None], kv[None], ff)
+            return self._row_gains(X[0])
         mean = X[:, :d]
         cov = X[:, d:].reshape(-1, d, d)
         cov = self._checked_covariances(cov)
@@ -303,19 +300,22 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
             )
         return eigval, eigvec
 
-    def _row_gains(self, row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _row_gains(self, row: np.ndarray) -> ImpedanceGains:
         """Closed-form gains of one row: the online fast lane (a few microseconds).
 
         The same arithmetic as the batched path on 2-D arrays, with LAPACK's
         ``dsyev`` called directly (``numpy.linalg.eigh`` costs more in argument
-        handling than in arithmetic for a 3 x 3 matrix).
+        handling than in arithmetic for a 3 x 3 matrix), and both gains from one
+        stacked product.
         """
         d = self.n_dims_
-        flat = row[d:]
-        diff = flat - flat[self._transpose_index]
-        if diff @ diff > SYMMETRY_RTOL**2 * (flat @ flat):
-            raise ValueError("X row 0: the covariance block is not symmetric.")
-        cov = flat.reshape(d, d)
+        cov = row[d:].reshape(d, d)
+        # A block equal to its transpose bit for bit (as a mixture's transform
+        # writes it) needs no tolerance test.
+        if cov.tobytes() != cov.T.tobytes():
+            diff = cov - cov.T
+            if np.vdot(diff, diff) > SYMMETRY_RTOL**2 * np.vdot(cov, cov):
+                raise ValueError("X row 0: the covariance block is not symmetric.")
         if self._r_chol is not None:
             cov = self._r_chol.T @ cov @ self._r_chol
         eigval, eigvec, info = lapack.dsyev(cov, lower=1)
@@ -323,13 +323,22 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
             raise ValueError(
                 "X row 0: the covariance block is not symmetric positive definite."
             )
-        kp_eig = np.sqrt(self._gain_ratio / eigval)
+        ff = np.zeros((1, d)) if self.feedforward else None
         if self._similarity is not None:
-            return _gains_from_eig(eigvec, kp_eig, self._qv_scaled, self._similarity)
-        # _gains_from_eig written out for 2-D arrays, about half the calls.
-        half_p = eigvec * np.sqrt(kp_eig)
-        half_v = eigvec * np.sqrt(np.sqrt(2.0 * kp_eig + self._qv_scaled))
-        return half_p @ half_p.T, half_v @ half_v.T
+            kp_eig = np.sqrt(self._gain_ratio / eigval)
+            kp, kv = _gains_from_eig(eigvec, kp_eig, self._qv_scaled, self._similarity)
+            return ImpedanceGains(kp[None], kv[None], ff)
+        # _gains_from_eig written out for one row: eigenvalues kp = sqrt(ratio /
+        # lambda) and kv = sqrt(2 kp + qv), gains (W k^{1/2})(W k^{1/2})^T.
+        roots = np.empty((2, 1, d))
+        kp_eig = np.divide(self._gain_ratio, eigval, out=roots[0, 0])
+        np.sqrt(kp_eig, out=kp_eig)
+        kv_eig = np.multiply(kp_eig, 2.0, out=roots[1, 0])
+        kv_eig += self._qv_scaled
+        np.sqrt(kv_eig, out=kv_eig)
+        half = eigvec * np.sqrt(roots, out=roots)
+        both = half @ half.swapaxes(1, 2)
+        return ImpedanceGains(both[:1], both[1:], ff)
 
     def _precisions(self, cov: np.ndarray) -> np.ndarray:
         """``Q_t = state_cost * Sigma_t^{-1}`` from the eigenpairs (no inverse)."""
