@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from numbers import Integral, Real
 
 import numpy as np
@@ -87,7 +88,7 @@ def fast_rows(estimator, X, n_columns: int) -> np.ndarray:
     ):
         # A finite sum proves every entry finite (NaN and inf propagate); only
         # when it is not (or it overflowed) is each entry looked at.
-        if not np.isfinite(X.sum()) and not np.isfinite(X).all():
+        if not math.isfinite(X.sum()) and not np.isfinite(X).all():
             raise ValueError("Input X contains NaN or infinity.")
         return X
     return validate_data(estimator, X, reset=False, dtype=np.float64)

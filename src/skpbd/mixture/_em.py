@@ -29,6 +29,7 @@ from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr
+from .._output import lean_transform
 from .._validation import (
     check_array_finite,
     check_choice,
@@ -622,3 +623,8 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         tags.target_tags.required = False
         tags.non_deterministic = False
         return tags
+
+
+# The one-row control lane skips scikit-learn's set_output wrapper when no
+# output container is configured (skpbd._output).
+BaseMixture.transform = lean_transform(BaseMixture.transform)

@@ -52,11 +52,13 @@ Implementation notes:
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr
+from .._output import lean_transform
 from .._validation import check_array_finite, check_real, fast_rows
 from ..frames import _check_and_invert
 from ._em import (
@@ -146,6 +148,14 @@ _PIVOT_GUARD = 1e8
 # exp() of arguments below about -708 takes numpy's slow subnormal path; weights
 # that small are zero to every digit that GMR keeps (same floor as the engine).
 _EXP_FLOOR = -700.0
+_DEGENERATE_PRODUCT = (
+    "the product of the transformed frame Gaussians is degenerate; check the "
+    "frames for extreme scales."
+)
+_NOT_FINITE = (
+    "the prediction is not finite: the frames are too ill-conditioned for the "
+    "fitted model (extreme scale or shear in A)."
+)
 # Added to every component's weighted count (as in the GMM), so that an empty
 # component keeps a positive weight and finite log-weight.
 _TINY_COUNT = 10 * np.finfo(float).eps
@@ -247,43 +257,6 @@ def _moments(h, mu, cond_cov, return_cov):
         within = np.einsum("kn,nkq->nq", h, cond_cov.reshape(n, k, d * d))
     cov += within.reshape(n, d, d)
     return mean, cov
-
-
-def _moments_one(factor, x, n_out, log_const, out):
-    """:func:`_product_gmr_terms` then GMR for one query, in few numpy calls.
-
-    ``factor`` (K, Dj + 1 + D, Dj + 1 + D), ``x`` (n_in,); the same formulas as
-    :func:`_input_weights` and :func:`_moments`. Writes ``[mean, vec(cov)]``
-    into ``out`` (D + D**2,).
-    """
-    d = n_out
-    m = factor.shape[-1]
-    dj = m - 1 - d
-    v = np.empty(dj - d + 1)
-    np.negative(x, out=v[:-1])
-    v[-1] = 1.0
-    x_oo = factor[:, dj + 1 :, :d]  # L_OO^{-T}
-    # [s_O - L_IO^T x, s_I - L_II^T x] for every component, (K, Dj).
-    r = v @ factor[:, d : dj + 1, :dj]
-    mu = (x_oo @ r[:, :d, None])[:, :, 0]  # eq. 3.0.3
-    white = r[:, d:]
-    # log|L_II| - |s_I - L_II^T x|^2 / 2, the diagonal of L_II as a strided view.
-    log_p = np.log(
-        factor.reshape(len(factor), -1)[:, d * (m + 1) : dj * (m + 1) : m + 1]
-    )
-    log_p -= 0.5 * white * white
-    log_p = np.add.reduce(log_p, axis=1)
-    log_p += log_const
-    log_p -= np.logaddexp.reduce(log_p)  # log-domain normalization, eq. 3.0.5
-    h = np.exp(log_p, out=log_p)
-    mean = np.matmul(h, mu, out=out[:d])  # eq. 3.0.8
-    # Eq. 3.0.14: sum_i (sqrt(h_i) [L_OO^{-T}, d_i]) (...)^T in one product.
-    stack = np.empty((len(h), d + 1, d))
-    stack[:, :d] = np.swapaxes(x_oo, 1, 2)
-    np.subtract(mu, mean, out=stack[:, d])
-    stack *= np.sqrt(h)[:, None, None]
-    stack = stack.reshape(-1, d)
-    np.matmul(stack.T, stack, out=out[d:].reshape(d, d))
 
 
 class TPGMM(BaseMixture):
@@ -636,10 +609,12 @@ class TPGMM(BaseMixture):
         ``[A_j^{-1}, -A_j^{-1} b_j]`` of the inverse frames, and the constant
         rides on the corner entry of the first inverse frame, which is exactly 1
         (the last row ``[0, ..., 0, 1]`` of a frame passes unchanged through the
-        LU solve). Returns ``T`` of shape (P * (D+1)**2, 2 * K * (P * Dj + 1) *
-        (Dj + 1)) with ``vec(H^{-1}) @ T = [vec(B^T), vec(B)]`` for every
-        component: both operands of the Gram products, contiguous, from one
-        matrix product.
+        LU solve). Returns ``T`` of shape (P * (D+1)**2 + n_in, 2 * K * (P * Dj
+        + 1) * (Dj + 1)) with ``vec(H^{-1}) @ T[:-n_in] = [vec(B^T), vec(B)]``
+        for every component: both operands of the Gram products, contiguous,
+        from one matrix product; ``[vec(H^{-1}), x] @ T`` gives the same with the
+        inputs ``x`` of one query folded into the last column
+        (:meth:`_one_query_rows`).
         """
         k, p, dj = self.means_.shape
         d = self.n_outputs_
@@ -668,6 +643,12 @@ class TPGMM(BaseMixture):
         const[:, :-1, dj] = np.einsum("kpij,kpj->kpi", u_t, self.means_).reshape(k, -1)
         const[:, -1, dj] = _PIVOT_GUARD
         linear[(d + 1) ** 2 - 1] = const  # the corner of the first inverse frame
+        # Input rows, for one query at a time: with x known, the input columns
+        # of B fold into its last column, U^T (mu + c) - B_x x (the exponent is
+        # |B [g; -1]|^2); the factor's last row then holds s - L^T x directly.
+        inputs = np.zeros((q, k, rows, dj + 1))
+        inputs[..., dj] = -np.moveaxis(const[..., d:dj], -1, 0)
+        linear = np.concatenate([linear, inputs])
         size = (len(linear), k * rows * (dj + 1))
         return np.concatenate(
             [np.swapaxes(linear, -1, -2).reshape(size), linear.reshape(size)], axis=1
@@ -740,7 +721,8 @@ class TPGMM(BaseMixture):
         lead = inverse.shape[:-3]
         linear = self._situation_map_
         half = linear.shape[1] // 2
-        both = inverse.reshape(lead + (-1,)) @ linear
+        flat = inverse.reshape(lead + (-1,))
+        both = flat @ linear[: flat.shape[-1]]
         b_t = both[..., :half].reshape(lead + (k, dj + 1, -1))
         b = both[..., half:].reshape(lead + (k, -1, dj + 1))
         if lead:
@@ -752,10 +734,63 @@ class TPGMM(BaseMixture):
         try:
             return np.linalg.cholesky(gram)
         except np.linalg.LinAlgError:
-            raise ValueError(
-                "the product of the transformed frame Gaussians is degenerate; "
-                "check the frames for extreme scales."
-            ) from None
+            raise ValueError(_DEGENERATE_PRODUCT) from None
+
+    def _one_query_rows(self, inverse, x) -> np.ndarray:
+        """:meth:`_factor` then GMR for one query, in few numpy calls.
+
+        The same formulas as :func:`_product_gmr_terms`, :func:`_input_weights`
+        and :func:`_moments`, with the query's inputs folded into the stacked
+        systems (:meth:`_situation_map`): the factor's last row ``[s_O - L_IO^T
+        x, s_I - L_II^T x]`` then needs no product.
+
+        Parameters
+        ----------
+        inverse : ndarray of shape (P, D+1, D+1) or (1, P, D+1, D+1)
+        x : ndarray of shape (n_in,)
+
+        Returns
+        -------
+        ndarray of shape (1, D + D**2)
+            ``[mean, vec(cov)]``, finite.
+        """
+        k, d, dj = self.n_components, self.n_outputs_, self._n_joint
+        m = dj + 1 + d
+        both = np.concatenate((inverse.reshape(-1), x)) @ self._situation_map_
+        half = len(both) // 2
+        gram = self._gram_template_.copy()
+        np.matmul(
+            both[:half].reshape(k, dj + 1, -1),
+            both[half:].reshape(k, -1, dj + 1),
+            out=gram[:, : dj + 1, : dj + 1],
+        )
+        try:
+            factor = np.linalg.cholesky(gram)
+        except np.linalg.LinAlgError:
+            raise ValueError(_DEGENERATE_PRODUCT) from None
+        residual = factor[:, dj, :dj]
+        x_oo = factor[:, dj + 1 :, :d]  # L_OO^{-T}
+        mu = (x_oo @ residual[:, :d, None])[:, :, 0]  # eq. 3.0.3
+        white = residual[:, d:]
+        # log|L_II| - |s_I - L_II^T x|^2 / 2, the diagonal of L_II as a strided view.
+        log_p = np.log(factor.reshape(k, -1)[:, d * (m + 1) : dj * (m + 1) : m + 1])
+        log_p -= 0.5 * white * white
+        log_p = np.add.reduce(log_p, axis=1)
+        log_p += self._row_log_const_
+        log_p -= np.logaddexp.reduce(log_p)  # log-domain normalization, eq. 3.0.5
+        h = np.exp(log_p, out=log_p)
+        rows = np.empty((1, d + d * d))
+        mean = np.matmul(h, mu, out=rows[0, :d])  # eq. 3.0.8
+        # Eq. 3.0.14: sum_i (sqrt(h_i) [L_OO^{-T}, d_i]) (...)^T in one product.
+        stack = np.empty((k, d + 1, d))
+        stack[:, :d] = np.swapaxes(x_oo, 1, 2)
+        np.subtract(mu, mean, out=stack[:, d])
+        stack *= np.sqrt(h)[:, None, None]
+        stack = stack.reshape(-1, d)
+        np.matmul(stack.T, stack, out=rows[0, d:].reshape(d, d))
+        if not math.isfinite(rows.sum()):
+            raise ValueError(_NOT_FINITE)
+        return rows
 
     def _situation_mixture(self, frames):
         """Weights (K,), means (K, Dj) and covariances (K, Dj, Dj) of a situation,
@@ -849,28 +884,21 @@ class TPGMM(BaseMixture):
         self._require_outputs()
         X = fast_rows(self, X, self.n_features_in_)
         n, d = X.shape[0], self.n_outputs_
-        rows = None
         if frames is None and self.n_frames_ == 1:
             mean, cov = super()._regress(X, return_cov)
         else:
             inverse = self._check_frames(frames, n)[1]
             if n == 1:  # the online lane: one control tick
-                factor = self._factor(inverse.reshape(inverse.shape[-3:]))
-                rows = np.empty((1, d + d * d))
-                _moments_one(factor, X[0], d, self._row_log_const_, rows[0])
-                mean, cov = rows[:, :d], rows[:, d:].reshape(1, d, d)
-            else:
-                coef, cond_cov, log_norm = _product_gmr_terms(
-                    self._factor(inverse), d, self._row_log_const_
-                )
-                h, mu = _input_weights(coef, log_norm, X, d)
-                mean, cov = _moments(h, mu, cond_cov, return_cov)
-        if not np.isfinite(mean).all():
-            raise ValueError(
-                "the prediction is not finite: the frames are too ill-conditioned "
-                "for the fitted model (extreme scale or shear in A)."
+                rows = self._one_query_rows(inverse, X[0])
+                return rows[:, :d], rows[:, d:].reshape(1, d, d), rows
+            coef, cond_cov, log_norm = _product_gmr_terms(
+                self._factor(inverse), d, self._row_log_const_
             )
-        return mean, cov, rows
+            h, mu = _input_weights(coef, log_norm, X, d)
+            mean, cov = _moments(h, mu, cond_cov, return_cov)
+        if not np.isfinite(mean).all():
+            raise ValueError(_NOT_FINITE)
+        return mean, cov, None
 
     def predict_proba(self, X, frames=None) -> np.ndarray:
         """GMR input weights ``h_i(x)`` in a situation (eq. 3.0.5), shape (N, K).
@@ -976,3 +1004,6 @@ class TPGMM(BaseMixture):
         (P, D+1, D+1) and may be omitted for a one-frame model.
         """
         return self.to_gmm(frames).sample(n_samples)
+
+
+TPGMM.transform = lean_transform(TPGMM.transform)  # as for BaseMixture
