@@ -128,6 +128,28 @@ def test_one_row_lane_tolerates_rounding_asymmetry(d):
         est.gains(row)
 
 
+@pytest.mark.parametrize("scale", [1e-150, 1.0, 1e150])
+@pytest.mark.parametrize("kappa", [1.0, 1e3, 1e6, 1e12])
+def test_planar_lane_matches_the_eigensolver(scale, kappa):
+    """D = 2 with a scalar control cost takes the 2 x 2 closed form (no
+    eigensolver); it agrees with the batched eigh path to a few eps times the
+    condition number, at any scale (the scaled form cannot overflow), and
+    refuses the blocks the eigensolver refuses."""
+    rot = np.array([[np.cos(0.7), -np.sin(0.7)], [np.sin(0.7), np.cos(0.7)]])
+    cov = rot @ np.diag([1.0, 1.0 / kappa]) @ rot.T * scale
+    cov = np.triu(cov) + np.triu(cov, 1).T  # exactly symmetric
+    row = np.r_[0.0, 0.0, cov.ravel()][None]
+    est = LQRImpedance(control_cost=0.01, velocity_cost=0.5).fit(row)
+    kp1, kv1, _ = est.gains(row)
+    kp, kv, _ = est.gains(np.vstack([row, row]))  # batch: numpy.linalg.eigh
+    assert np.isfinite(kp1).all() and np.isfinite(kv1).all()
+    _assert_gains_close(kp1[0], kp[0], 20 * np.finfo(float).eps * kappa)
+    _assert_gains_close(kv1[0], kv[0], 20 * np.finfo(float).eps * kappa)
+    singular = np.r_[0.0, 0.0, (scale * np.ones((2, 2))).ravel()][None]
+    with pytest.raises(ValueError, match="row 0: .*not symmetric positive definite"):
+        est.gains(singular)
+
+
 def test_scalar_rows_have_ideal_damping():
     """D = 1: kp = sqrt(state_cost / (r var)), kv = sqrt(2 kp) (report 5.2)."""
     var = np.array([0.25, 0.01, 4.0])

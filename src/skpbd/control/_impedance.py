@@ -27,6 +27,7 @@ from ._checks import (
 )
 from ._riccati import (
     _gains_from_eig,
+    _planar_gains,
     cost_similarity,
     double_integrator,
     solve_continuous_are,
@@ -34,6 +35,8 @@ from ._riccati import (
 )
 
 __all__ = ["ImpedanceGains", "LQRImpedance"]
+
+_NOT_SPD_ROW = "X row 0: the covariance block is not symmetric positive definite."
 
 
 class ImpedanceGains(NamedTuple):
@@ -303,10 +306,11 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
     def _row_gains(self, row: np.ndarray) -> ImpedanceGains:
         """Closed-form gains of one row: the online fast lane (a few microseconds).
 
-        The same arithmetic as the batched path on 2-D arrays, with LAPACK's
-        ``dsyev`` called directly (``numpy.linalg.eigh`` costs more in argument
-        handling than in arithmetic for a 3 x 3 matrix), and both gains from one
-        stacked product.
+        For ``D = 2`` and a scalar control cost, the 2 x 2 closed form of
+        ``_planar_gains`` in Python floats. Otherwise the arithmetic of the
+        batched path on 2-D arrays, with LAPACK's ``dsyev`` called directly
+        (``numpy.linalg.eigh`` costs more in argument handling than in
+        arithmetic for a 3 x 3 matrix), and both gains from one stacked product.
         """
         d = self.n_dims_
         cov = row[d:].reshape(d, d)
@@ -316,14 +320,18 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
             diff = cov - cov.T
             if np.vdot(diff, diff) > SYMMETRY_RTOL**2 * np.vdot(cov, cov):
                 raise ValueError("X row 0: the covariance block is not symmetric.")
+        ff = np.zeros((1, d)) if self.feedforward else None
+        if d == 2 and self._similarity is None:  # planar tasks: no eigensolver
+            a, _, b, c = row[d:].tolist()  # the lower triangle, as dsyev reads
+            both = _planar_gains(a, b, c, self._gain_ratio, self._qv_scaled)
+            if both is None:
+                raise ValueError(_NOT_SPD_ROW)
+            return ImpedanceGains(both[0], both[1], ff)
         if self._r_chol is not None:
             cov = self._r_chol.T @ cov @ self._r_chol
         eigval, eigvec, info = lapack.dsyev(cov, lower=1)
         if info != 0 or not eigval[0] > d * EPS * abs(eigval[-1]):
-            raise ValueError(
-                "X row 0: the covariance block is not symmetric positive definite."
-            )
-        ff = np.zeros((1, d)) if self.feedforward else None
+            raise ValueError(_NOT_SPD_ROW)
         if self._similarity is not None:
             kp_eig = np.sqrt(self._gain_ratio / eigval)
             kp, kv = _gains_from_eig(eigvec, kp_eig, self._qv_scaled, self._similarity)

@@ -7,6 +7,7 @@ Notation follows the report: the system is ``xi' = A xi + B u``, the stage cost 
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -382,6 +383,49 @@ def _gains_from_eig(eigvec, kp_eig, velocity_cost, similarity=None):
         return kp, kv
     left, right = similarity
     return left @ kp @ right, left @ kv @ right
+
+
+def _planar_gains(
+    a: float, b: float, c: float, gain_ratio: float, velocity_cost: float
+):
+    """Closed-form gains of one 2 x 2 covariance ``[[a, b], [b, c]]`` (scalar R).
+
+    The gains of :func:`_gains_from_eig` without an eigensolver: for a 2 x 2
+    SPD ``M`` with eigenvalues ``m1, m2``, ``M^{1/2} = (M + sqrt(m1 m2) I) /
+    (sqrt(m1) + sqrt(m2))``. With ``lambda_i`` the eigenvalues of ``Sigma``,
+    ``Kp = sqrt(ratio) Sigma^{-1/2}`` (the adjugate of ``Sigma^{1/2}`` over its
+    determinant) and ``Kv = (2 Kp + qv I)^{1/2}``, whose eigenvalues ``2
+    sqrt(ratio / lambda_i) + qv`` are known. ``lambda_min = det / lambda_max``
+    on the matrix scaled by ``lambda_max`` is as accurate as LAPACK's (measured
+    against 40-digit arithmetic up to condition 1e8) and cannot overflow.
+
+    Returns
+    -------
+    ndarray of shape (2, 1, 2, 2) or None
+        ``[Kp, Kv]``; None when ``Sigma`` is not positive definite to working
+        precision (``lambda_min <= 2 eps lambda_max``, as for the eigensolver).
+    """
+    lam_max = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)
+    if not lam_max > 0.0:
+        return None
+    sa, sb, sc = a / lam_max, b / lam_max, c / lam_max
+    unit_min = sa * sc - sb * sb  # lambda_min / lambda_max
+    if not unit_min > 2.0 * EPS:
+        return None
+    root_max = math.sqrt(lam_max)
+    root_min = root_max * math.sqrt(unit_min)
+    det_root = root_min * root_max  # sqrt(det Sigma)
+    gain = math.sqrt(gain_ratio)
+    scale = gain / (det_root * (root_min + root_max))
+    p11, p12, p22 = scale * (c + det_root), -scale * b, scale * (a + det_root)
+    # Kv's eigenvalues sqrt(2 kp_i + qv), the square roots of those of 2 Kp + qv I.
+    v_min = math.sqrt(2.0 * gain / root_max + velocity_cost)
+    v_max = math.sqrt(2.0 * gain / root_min + velocity_cost)
+    shift, norm = v_min * v_max, v_min + v_max
+    v11 = (2.0 * p11 + velocity_cost + shift) / norm
+    v22 = (2.0 * p22 + velocity_cost + shift) / norm
+    v12 = 2.0 * p12 / norm
+    return np.array([[[[p11, p12], [p12, p22]]], [[[v11, v12], [v12, v22]]]])
 
 
 def cost_similarity(r_chol: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
