@@ -871,26 +871,35 @@ class TPGMM(BaseMixture):
         cov : ndarray of shape (N, D, D)
             Only when ``return_cov`` is True.
         """
-        mean, cov, _ = self._regress_in(X, frames, return_cov)
+        X, inverse = self._queries(X, frames)
+        d = self.n_outputs_
+        if inverse is not None and len(X) == 1:  # the online lane
+            rows = self._one_query_rows(inverse, X[0])
+            mean, cov = rows[:, :d], rows[:, d:].reshape(1, d, d)
+        else:
+            mean, cov = self._regress_in(X, inverse, return_cov)
         if self._y_ndim == 1:
             mean = mean[:, 0]
         return (mean, cov) if return_cov else mean
 
-    def _regress_in(self, X, frames, return_cov: bool):
-        """Validated GMR mean (N, D), covariance (N, D, D) or None, and the
-        :meth:`transform` rows if the one-query lane packed them (else None)."""
+    def _queries(self, X, frames) -> tuple[np.ndarray, np.ndarray | None]:
+        """Validated queries (N, n_in) and inverse frames, or None for the
+        identity of a one-frame model."""
         if not hasattr(self, "_situation_map_"):
             check_is_fitted(self)
         self._require_outputs()
         X = fast_rows(self, X, self.n_features_in_)
-        n, d = X.shape[0], self.n_outputs_
         if frames is None and self.n_frames_ == 1:
+            return X, None
+        return X, self._check_frames(frames, len(X))[1]
+
+    def _regress_in(self, X, inverse, return_cov: bool):
+        """Batched GMR mean (N, D) and covariance (N, D, D) or None of validated
+        queries in the situation of ``inverse`` (see :meth:`_queries`)."""
+        if inverse is None:
             mean, cov = super()._regress(X, return_cov)
         else:
-            inverse = self._check_frames(frames, n)[1]
-            if n == 1:  # the online lane: one control tick
-                rows = self._one_query_rows(inverse, X[0])
-                return rows[:, :d], rows[:, d:].reshape(1, d, d), rows
+            d = self.n_outputs_
             coef, cond_cov, log_norm = _product_gmr_terms(
                 self._factor(inverse), d, self._row_log_const_
             )
@@ -898,7 +907,7 @@ class TPGMM(BaseMixture):
             mean, cov = _moments(h, mu, cond_cov, return_cov)
         if not np.isfinite(mean).all():
             raise ValueError(_NOT_FINITE)
-        return mean, cov, None
+        return mean, cov
 
     def predict_proba(self, X, frames=None) -> np.ndarray:
         """GMR input weights ``h_i(x)`` in a situation (eq. 3.0.5), shape (N, K).
@@ -938,10 +947,11 @@ class TPGMM(BaseMixture):
         ndarray of shape (N, D + D**2)
             ``[mean, vec(cov)]``, names from :meth:`get_feature_names_out`.
         """
-        mean, cov, rows = self._regress_in(X, frames, True)
-        if rows is None:
-            rows = np.concatenate([mean, cov.reshape(len(cov), -1)], axis=1)
-        return rows
+        X, inverse = self._queries(X, frames)
+        if inverse is not None and len(X) == 1:  # the online lane
+            return self._one_query_rows(inverse, X[0])
+        mean, cov = self._regress_in(X, inverse, True)
+        return np.concatenate([mean, cov.reshape(len(cov), -1)], axis=1)
 
     def fit_transform(self, X, y=None, frames=None) -> np.ndarray:
         """Fit on the local observations, then :meth:`transform` with ``frames``.
