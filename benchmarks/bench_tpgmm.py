@@ -22,9 +22,10 @@ ratio of the medians next to the goal:
 3. One online control tick with moving frames: new frames ``(1, 2, 3, 3)`` for
    one query -> product -> GMR mean and covariance -> ``LQRImpedance`` gains.
    Goal: <= 60 us. Its parts are also timed alone: ``transform`` (the row the
-   gains take), ``predict`` (the same without scikit-learn's ``set_output``
-   wrapper) and ``gains``; the tick costs a few microseconds more than
-   ``transform`` + ``gains``, measured, as the two share the caches.
+   gains take), ``predict`` (mean and covariance) and ``gains``; the tick costs
+   a few microseconds more than ``transform`` + ``gains`` timed apart (measured:
+   two ``transform`` calls in a row cost twice one, ``transform`` then ``gains``
+   ~5 us more than their sum).
 4. DTW between two 200-step 2-D trajectories: ``dtw_path`` (row-wise min-plus
    scan) against the scalar double loop over the same cost matrix; and
    ``dtw_align`` of the 10 demonstrations onto the first.
@@ -188,13 +189,15 @@ def bench_tick(tp, data, repeat):
             "predict": predict_only,
             "gains": lambda: lqr.gains(row),
         },
-        repeat=repeat,
-        number=2000,
+        # Many short repeats: the machine's speed drifts in spells of seconds,
+        # and the median of many 25 ms samples is the typical tick.
+        repeat=max(3 * repeat, 25),
+        number=500,
     )
     us = {"scale": 1e6, "unit": "us"}
     _report("one tick (transform + gains)", times["tick"], 60, **us)
     _report("  TPGMM.transform alone", times["transform"], **us)
-    _report("  TPGMM.predict alone (no output wrapper)", times["predict"], **us)
+    _report("  TPGMM.predict alone", times["predict"], **us)
     _report("  LQRImpedance.gains alone", times["gains"], **us)
 
 
