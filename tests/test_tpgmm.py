@@ -1,5 +1,6 @@
 """Tests of TPGMM: EM of eq. 6.0.1-6.0.4, the product of eq. 6.0.5-6.0.7, GMR."""
 
+import copy
 import warnings
 
 import numpy as np
@@ -371,6 +372,24 @@ def test_one_query_lane_matches_the_batch(fitted, task_data):
             np.testing.assert_array_equal(mean[0], row[0, :2])
             np.testing.assert_array_equal(cov[0], row[0, 2:].reshape(2, 2))
             np.testing.assert_array_equal(cov[0], cov[0].T)  # exactly symmetric
+
+
+def test_defensive_errors_of_both_lanes(fitted):
+    """Faults that valid frames cannot reach (the guard keeps the product
+    positive definite), forced in a copy: both lanes raise, never return NaN."""
+    t = np.linspace(0, 1, 3)[:, None]
+    for n in (1, 3):
+        broken = copy.deepcopy(fitted)
+        broken._gram_template_ = np.full_like(broken._gram_template_, -1.0)
+        with pytest.raises(ValueError, match="product of the transformed .* degen"):
+            broken.transform(t[:n], _situation())
+        broken = copy.deepcopy(fitted)
+        broken._row_log_const_ = np.full_like(broken._row_log_const_, np.nan)
+        with (
+            np.errstate(invalid="ignore"),
+            pytest.raises(ValueError, match="the prediction is not finite"),
+        ):
+            broken.predict(t[:n], _situation(), return_cov=True)
 
 
 def test_engine_features(task_data, capsys):
