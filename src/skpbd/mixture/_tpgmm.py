@@ -693,7 +693,7 @@ class TPGMM(BaseMixture):
             frames, n_samples=n_queries, n_frames=self.n_frames_, n_dims=self.n_outputs_
         )
 
-    def _factor(self, inverse) -> np.ndarray:
+    def _factor(self, inverse, x=None) -> np.ndarray:
         """Augmented Cholesky factors of every component's product.
 
         Eq. 6.0.5-6.0.7 as a least-squares problem: the product's exponent is
@@ -712,17 +712,26 @@ class TPGMM(BaseMixture):
         ----------
         inverse : ndarray of shape (..., P, D+1, D+1)
             Inverse frames; ``...`` is the query axis of per-query frames.
+        x : ndarray of shape (n_in,), optional
+            The inputs of one query (``inverse`` then holds one situation),
+            folded into the stacked systems (:meth:`_situation_map`): the
+            factor's last row is then ``[s_O - L_IO^T x, s_I - L_II^T x]``.
 
         Returns
         -------
         ndarray of shape (..., K, Dj + 1 + D, Dj + 1 + D)
+            Without the query axis when ``x`` is given.
         """
         dj, k = self._n_joint, self.n_components
-        lead = inverse.shape[:-3]
         linear = self._situation_map_
         half = linear.shape[1] // 2
-        flat = inverse.reshape(lead + (-1,))
-        both = flat @ linear[: flat.shape[-1]]
+        if x is None:
+            lead = inverse.shape[:-3]
+            flat = inverse.reshape(lead + (-1,))
+            both = flat @ linear[: flat.shape[-1]]
+        else:
+            lead = ()
+            both = np.concatenate((inverse.reshape(-1), x)) @ linear
         b_t = both[..., :half].reshape(lead + (k, dj + 1, -1))
         b = both[..., half:].reshape(lead + (k, -1, dj + 1))
         if lead:
@@ -740,9 +749,8 @@ class TPGMM(BaseMixture):
         """:meth:`_factor` then GMR for one query, in few numpy calls.
 
         The same formulas as :func:`_product_gmr_terms`, :func:`_input_weights`
-        and :func:`_moments`, with the query's inputs folded into the stacked
-        systems (:meth:`_situation_map`): the factor's last row ``[s_O - L_IO^T
-        x, s_I - L_II^T x]`` then needs no product.
+        and :func:`_moments`, on the factor with the query's inputs folded in,
+        whose last row ``[s_O - L_IO^T x, s_I - L_II^T x]`` needs no product.
 
         Parameters
         ----------
@@ -756,18 +764,7 @@ class TPGMM(BaseMixture):
         """
         k, d, dj = self.n_components, self.n_outputs_, self._n_joint
         m = dj + 1 + d
-        both = np.concatenate((inverse.reshape(-1), x)) @ self._situation_map_
-        half = len(both) // 2
-        gram = self._gram_template_.copy()
-        np.matmul(
-            both[:half].reshape(k, dj + 1, -1),
-            both[half:].reshape(k, -1, dj + 1),
-            out=gram[:, : dj + 1, : dj + 1],
-        )
-        try:
-            factor = np.linalg.cholesky(gram)
-        except np.linalg.LinAlgError:
-            raise ValueError(_DEGENERATE_PRODUCT) from None
+        factor = self._factor(inverse, x)
         residual = factor[:, dj, :dj]
         x_oo = factor[:, dj + 1 :, :d]  # L_OO^{-T}
         mu = (x_oo @ residual[:, :d, None])[:, :, 0]  # eq. 3.0.3
@@ -799,7 +796,7 @@ class TPGMM(BaseMixture):
         dj = self._n_joint
         low = self._factor(inverse)[..., : dj + 1, : dj + 1]
         q, d = self.n_features_in_, self.n_outputs_
-        inv_l = np.linalg.inv(low[..., :-1, :-1])  # lower triangular
+        inv_l = _gauss.inv_cholesky(low[..., :-1, :-1])
         # Lambda = L L^T, xi = L s: mean = L^{-T} s, covariance L^{-T} L^{-1}.
         mean = np.einsum("...ji,...j->...i", inv_l, low[..., -1, :-1])
         cov = np.swapaxes(inv_l, -1, -2) @ inv_l
