@@ -122,6 +122,13 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
     Not meant to be instantiated; see :class:`skpbd.mixture.GMM`.
     """
 
+    def __init_subclass__(cls, **kwargs):
+        # scikit-learn wraps a subclass's own transform for set_output; put the
+        # lean dispatcher (skpbd._output) in front of it, as for BaseMixture's.
+        super().__init_subclass__(**kwargs)
+        if "transform" in cls.__dict__:
+            cls.transform = lean_transform(cls.transform)
+
     # ------------------------------------------------------------------ hooks
     def _check_model_params(self, Z):  # pragma: no cover - every model overrides
         raise NotImplementedError
@@ -626,5 +633,6 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
 
 
 # The one-row control lane skips scikit-learn's set_output wrapper when no
-# output container is configured (skpbd._output).
+# output container is configured (skpbd._output); subclasses that define their
+# own transform get the same through __init_subclass__.
 BaseMixture.transform = lean_transform(BaseMixture.transform)

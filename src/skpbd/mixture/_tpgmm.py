@@ -58,7 +58,6 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr
-from .._output import lean_transform
 from .._validation import check_array_finite, check_real, fast_rows
 from ..frames import _check_and_invert
 from ._em import (
@@ -1012,5 +1011,3 @@ class TPGMM(BaseMixture):
         """
         return self.to_gmm(frames).sample(n_samples)
 
-
-TPGMM.transform = lean_transform(TPGMM.transform)  # as for BaseMixture
