@@ -41,8 +41,8 @@ _MAX_NEWTON_STEPS = 8
 # --------------------------------------------------------------------------------
 
 
-def _check_are_args(a, b, q, r):
-    """Validate the ARE data; return ``A, B, Q`` and the Cholesky factor of ``R``."""
+def _check_system(a, b) -> tuple[np.ndarray, np.ndarray]:
+    """``A`` (n, n) and ``B`` (n, m) as float arrays, or a ValueError naming them."""
     a = as_real_array(a, "a")
     if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] == 0:
         raise ValueError(f"a must be a non-empty square matrix; got shape {a.shape}.")
@@ -52,7 +52,13 @@ def _check_are_args(a, b, q, r):
         raise ValueError(
             f"b must have shape (n, m) = ({n}, m) with m >= 1; got shape {b.shape}."
         )
-    m = b.shape[1]
+    return a, b
+
+
+def _check_are_args(a, b, q, r):
+    """Validate the ARE data; return ``A, B, Q`` and the Cholesky factor of ``R``."""
+    a, b = _check_system(a, b)
+    n, m = b.shape
     q = as_real_array(q, "q")
     if q.shape != (n, n):
         raise ValueError(f"q must have shape ({n}, {n}); got shape {q.shape}.")
@@ -620,16 +626,8 @@ def solve_finite_horizon_lqr(
     FiniteHorizonSolution
     """
     dt = check_real(dt, "dt", low=0.0, strict=True)
-    a = as_real_array(a, "a")
-    if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] == 0:
-        raise ValueError(f"a must be a non-empty square matrix; got shape {a.shape}.")
-    n = a.shape[0]
-    b = as_real_array(b, "b")
-    if b.ndim != 2 or b.shape[0] != n or b.shape[1] == 0:
-        raise ValueError(
-            f"b must have shape ({n}, m) with m >= 1; got shape {b.shape}."
-        )
-    m = b.shape[1]
+    a, b = _check_system(a, b)
+    n, m = b.shape
     q = cost_matrix(q, n, "q", definite=False, batch=True)
     r = cost_matrix(r, m, "r", definite=True, batch=True)
     if reference is not None:

@@ -1010,4 +1010,3 @@ class TPGMM(BaseMixture):
         (P, D+1, D+1) and may be omitted for a one-frame model.
         """
         return self.to_gmm(frames).sample(n_samples)
-
