@@ -62,8 +62,12 @@ def test_project_matches_pointwise_solve(shared, d):
         for j in range(p):
             aj = a[j] if shared else a[i, j]
             bj = b[j] if shared else b[i, j]
+            expected = np.linalg.solve(aj, y[i] - bj)
+            # Backward-stable solves agree to ~eps * cond(A) * |x|, whatever the
+            # BLAS kernel: the tolerance scales with both.
+            tol = 50 * np.finfo(float).eps * np.linalg.cond(aj)
             np.testing.assert_allclose(
-                local[i, j], np.linalg.solve(aj, y[i] - bj), rtol=0, atol=1e-12
+                local[i, j], expected, rtol=0, atol=tol * np.abs(expected).max()
             )
 
 
