@@ -25,6 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import _gauss
+from ._numeric import CANCELLATION_LIMIT, EXP_FLOOR
 
 __all__ = [
     "GMRTerms",
@@ -419,10 +420,6 @@ def batch_terms(rt: RowTerms) -> BatchTerms:
 
 # Queries per block: temporaries of a block stay in cache.
 _BLOCK = 1024
-# Above this ratio of (mean_o - c_o)^2 to the variance of output o, the moment
-# polynomials could lose more than ~1e-10 relative accuracy to cancellation; such
-# queries are recomputed in the centred form.
-_CANCELLATION_LIMIT = 1e5
 
 
 def moments_batch(
@@ -473,7 +470,7 @@ def moments_batch(
         h = bt.log_weights @ mono  # (K, B)
         peak = h.max(axis=0)
         h -= peak
-        np.maximum(h, -700.0, out=h)  # exp's subnormal path is slow
+        np.maximum(h, EXP_FLOOR, out=h)
         np.exp(h, out=h)
         h /= h.sum(axis=0)
         weighted = bt.moments_t @ h  # (F * E, B)
@@ -497,7 +494,7 @@ def moments_batch(
         block[:, i, j] = upper.T
         block[:, j, i] = upper.T
         # Entry (o, o) cancels by about eps * d_o^2: compare each output's.
-        ok = (d * d < _CANCELLATION_LIMIT * acc[bt.diagonal]).all(axis=0)
+        ok = (d * d < CANCELLATION_LIMIT * acc[bt.diagonal]).all(axis=0)
         if not ok.all():
             bad = np.flatnonzero(~ok)
             block[bad] = _centred_cov(rt, x_in[cols][bad])

@@ -29,6 +29,7 @@ from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr
+from .._numeric import logsumexp_rows, shifted_exp
 from .._output import lean_transform
 from .._validation import (
     check_array_finite,
@@ -63,57 +64,6 @@ class ConditionalMixture(NamedTuple):
     covariances: np.ndarray
     mean: np.ndarray
     covariance: np.ndarray
-
-
-# exp() of arguments below about -708 (subnormal or zero results) is tens to
-# hundreds of times slower per element in numpy; once components separate, a third
-# of the shifted log-probabilities are that small. Clipping them at -700 changes
-# the normalizer by less than K * 1e-304 relative (nothing, in float64) and the
-# responsibilities by less than 1e-304.
-_EXP_FLOOR = -700.0
-
-
-def _shifted_exp(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``exp(a - peak)`` over every axis but the first, with its row sums and peak.
-
-    Returns
-    -------
-    e : ndarray of shape (N, ...)
-        ``exp(a - peak)``, the layout of ``a`` kept.
-    total : ndarray of shape (N,)
-        Row sums of ``e`` (at least 1).
-    peak : ndarray of shape (N,)
-        Row maxima of ``a`` (0 where a row is all ``-inf``).
-    """
-    flat = a.reshape(a.shape[0], -1)
-    peak = flat.max(axis=1)
-    peak = np.where(np.isfinite(peak), peak, 0.0)
-    e = a - peak.reshape((-1,) + (1,) * (a.ndim - 1))
-    np.maximum(e, _EXP_FLOOR, out=e)
-    np.exp(e, out=e)
-    return e, e.reshape(a.shape[0], -1).sum(axis=1), peak
-
-
-def _exp_normalize_columns(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """In place, ``w <- exp(w - peak)`` for a (K, B) block of log-probabilities.
-
-    Returns the column sums of the result and the column peaks, so that
-    ``log(total) + peak`` is the log-normalizer and ``w / total`` the
-    responsibilities. The block layout (components first) is the one models use
-    to keep a block of samples in cache.
-    """
-    peak = w.max(axis=0)
-    peak[~np.isfinite(peak)] = 0.0
-    w -= peak
-    np.maximum(w, _EXP_FLOOR, out=w)
-    np.exp(w, out=w)
-    return w.sum(axis=0), peak
-
-
-def _logsumexp_rows(a: np.ndarray) -> np.ndarray:
-    """``log sum exp`` over every axis but the first, shape (N,)."""
-    _, total, peak = _shifted_exp(a)
-    return np.log(total) + peak
 
 
 class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
@@ -255,11 +205,11 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
 
     def _log_likelihood(self, data) -> np.ndarray:
         """``log p(z)`` per sample (eq. 2.0.2), (N,)."""
-        return _logsumexp_rows(self._weighted_log_prob(data))
+        return logsumexp_rows(self._weighted_log_prob(data))
 
     def _e_step(self, data) -> tuple[np.ndarray, np.ndarray]:
         """Log-normalizer (N,) and responsibilities (eq. 2.0.5, 2.3.5)."""
-        e, total, peak = _shifted_exp(self._weighted_log_prob(data))
+        e, total, peak = shifted_exp(self._weighted_log_prob(data))
         e /= total.reshape((-1,) + (1,) * (e.ndim - 1))
         return np.log(total) + peak, e
 

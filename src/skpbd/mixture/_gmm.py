@@ -7,18 +7,17 @@ from functools import cached_property
 import numpy as np
 
 from .. import _gauss
+from .._numeric import (
+    BLOCK_ELEMENTS,
+    CANCELLATION_LIMIT,
+    TINY_COUNT,
+    exp_normalize_columns,
+)
 from .._validation import check_array_finite, check_choice, check_real
-from ._em import BaseMixture, _exp_normalize_columns
+from ._em import BaseMixture
 
 COVARIANCE_TYPES = ("full", "diag", "tied", "spherical")
 
-# Relative size (squared) of a component mean's offset from the data centre
-# compared with its spread, above which the one-pass scatter of the M-step would
-# lose more than ~1e-10 relative accuracy to cancellation; such components are
-# recomputed from explicitly centred data.
-_CANCELLATION_LIMIT = 1e6
-# Elements of one E-step block (1 MiB of float64).
-_BLOCK_ELEMENTS = 2**17
 
 
 class _CenteredData:
@@ -281,7 +280,7 @@ class GMM(BaseMixture):
 
     def _m_step(self, data, resp):
         """M-step, eq. 2.0.6-2.0.8, then regularization (eq. 2.1.1-2.1.2)."""
-        nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
+        nk = resp.sum(axis=0) + TINY_COUNT
         means_c = (resp.T @ data.centered) / nk[:, None]
         cov = self._scatter(data, resp, nk, means_c)
         cov = _gauss.tikhonov(cov, self.reg_covar)
@@ -328,7 +327,7 @@ class GMM(BaseMixture):
     def _cancelling(self, means_c, var) -> np.ndarray:
         """Components whose one-pass moments would cancel badly, (K,) bool."""
         spread = np.maximum(var, 0.0) + self.reg_covar + np.finfo(float).tiny
-        return (means_c**2 > _CANCELLATION_LIMIT * spread).any(axis=1)
+        return (means_c**2 > CANCELLATION_LIMIT * spread).any(axis=1)
 
     def _set_covariances(self, cov):
         chol = _gauss.cholesky(cov, name="component covariance")
@@ -363,7 +362,7 @@ class GMM(BaseMixture):
         with np.errstate(divide="ignore"):
             log_w = np.log(self.weights_)
         const = (log_w + 0.5 * (log_det_prec - d * _gauss.LOG_2PI))[:, None]
-        step = max(256, _BLOCK_ELEMENTS // (k * d))
+        step = max(256, BLOCK_ELEMENTS // (k * d))
         for start in range(0, n, step):
             cols = slice(start, start + step)
             proj = u_aug @ z_aug[:, cols]
@@ -386,7 +385,7 @@ class GMM(BaseMixture):
         """``log p(z)`` (eq. 2.0.2), normalized block by block while in cache."""
         out = np.empty(data.Z.shape[0])
         for cols, block in self._blocks(data):
-            total, peak = _exp_normalize_columns(block)
+            total, peak = exp_normalize_columns(block)
             out[cols] = np.log(total) + peak
         return out
 
@@ -396,7 +395,7 @@ class GMM(BaseMixture):
         log_norm = np.empty(n)
         resp = np.empty((self.n_components, n))
         for cols, block in self._blocks(data):
-            total, peak = _exp_normalize_columns(block)
+            total, peak = exp_normalize_columns(block)
             log_norm[cols] = np.log(total) + peak
             np.divide(block, total, out=resp[:, cols])
         return log_norm, resp.T

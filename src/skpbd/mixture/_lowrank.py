@@ -27,6 +27,7 @@ import numpy as np
 from scipy.linalg import eigh
 
 from skpbd._gauss import LOG_2PI, inv_cholesky, log_det_from_cholesky
+from skpbd._numeric import TINY_COUNT
 
 __all__ = [
     "init_from_resp",
@@ -110,7 +111,7 @@ def _weighted_stats(
         ``x_n - mu_k``.
     """
     # The tiny offset keeps an empty component finite (its mean is then 0).
-    nk = resp.sum(axis=0) + 10.0 * np.finfo(float).eps
+    nk = resp.sum(axis=0) + TINY_COUNT
     means = (resp.T @ x) / nk[:, None]
     return nk, means, x[None, :, :] - means[:, None, :]
 
@@ -133,7 +134,7 @@ def _finish_noise(
         )
     # diag(S - Lambda beta S) is >= 0 in exact arithmetic; clip round-off.
     noise_var = np.maximum(noise_var, 0.0) + reg_covar
-    round_off = (10.0 * np.finfo(float).eps) ** 2 * np.einsum("nd,nd->d", x, x).max()
+    round_off = (TINY_COUNT) ** 2 * np.einsum("nd,nd->d", x, x).max()
     round_off /= len(x)
     if not (noise_var > round_off).all():
         raise ValueError(

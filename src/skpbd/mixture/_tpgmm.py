@@ -58,15 +58,18 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr
+from .._numeric import (
+    BLOCK_ELEMENTS,
+    CANCELLATION_LIMIT,
+    EXP_FLOOR,
+    TINY_COUNT,
+    exp_normalize_columns,
+    logsumexp_rows,
+)
 from .._validation import check_array_finite, check_real, fast_rows
 from ..frames import _check_and_invert
-from ._em import (
-    BaseMixture,
-    ConditionalMixture,
-    _exp_normalize_columns,
-    _logsumexp_rows,
-)
-from ._gmm import _BLOCK_ELEMENTS, _CANCELLATION_LIMIT, GMM
+from ._em import BaseMixture, ConditionalMixture
+from ._gmm import GMM
 
 
 @functools.cache
@@ -146,7 +149,6 @@ class _FrameData:
 _PIVOT_GUARD = 1e8
 # exp() of arguments below about -708 takes numpy's slow subnormal path; weights
 # that small are zero to every digit that GMR keeps (same floor as the engine).
-_EXP_FLOOR = -700.0
 _DEGENERATE_PRODUCT = (
     "the product of the transformed frame Gaussians is degenerate; check the "
     "frames for extreme scales."
@@ -157,7 +159,6 @@ _NOT_FINITE = (
 )
 # Added to every component's weighted count (as in the GMM), so that an empty
 # component keeps a positive weight and finite log-weight.
-_TINY_COUNT = 10 * np.finfo(float).eps
 
 
 def _product_gmr_terms(factor: np.ndarray, n_out: int, log_const: np.ndarray):
@@ -227,7 +228,7 @@ def _input_weights(coef, log_norm, X, n_out):
     white = out[:, n_out:]
     log_p = log_p - 0.5 * np.einsum("kqn,kqn->kn", white, white)
     log_p -= log_p.max(axis=0)
-    np.maximum(log_p, _EXP_FLOOR, out=log_p)
+    np.maximum(log_p, EXP_FLOOR, out=log_p)
     h = np.exp(log_p, out=log_p)
     h /= h.sum(axis=0)
     return h, out[:, :n_out]
@@ -465,7 +466,7 @@ class TPGMM(BaseMixture):
         k, p, dj = resp.shape[1], data.n_frames, data.dim
         # Counts, first and second moments of every frame at once, (K, F).
         sums = resp.T @ data.features_t.T
-        nk = sums[:, 0] + _TINY_COUNT
+        nk = sums[:, 0] + TINY_COUNT
         sums /= nk[:, None]
         means_c = sums[:, 1 : 1 + p * dj].reshape(k, p, dj)
         second = sums[:, 1 + p * dj :].reshape(k, p, -1)
@@ -476,7 +477,7 @@ class TPGMM(BaseMixture):
         # recompute those from centred differences (same rule as the GMM).
         spread = np.maximum(diag, 0.0)
         spread += self.reg_covar
-        bad = np.square(means_c) > _CANCELLATION_LIMIT * spread
+        bad = np.square(means_c) > CANCELLATION_LIMIT * spread
         if bad.any():
             kk, pp = np.nonzero(bad.any(axis=-1))
             diff = data.centered_t[pp] - means_c[kk, pp][:, :, None]  # (B, Dj, N)
@@ -537,7 +538,7 @@ class TPGMM(BaseMixture):
         )
         const = const[:, None]
         out = data.scratch(k)
-        step = max(256, _BLOCK_ELEMENTS // k)
+        step = max(256, BLOCK_ELEMENTS // k)
         for start in range(0, data.n_samples, step):
             cols = slice(start, start + step)
             block = out[:, cols]
@@ -559,7 +560,7 @@ class TPGMM(BaseMixture):
         work array, valid until the next E-step."""
         log_norm = np.empty(data.n_samples)
         for cols, block in self._blocks(data):
-            total, peak = _exp_normalize_columns(block)
+            total, peak = exp_normalize_columns(block)
             log_norm[cols] = np.log(total) + peak
             np.reciprocal(total, out=total)
             block *= total  # a multiplication is cheaper than a division
@@ -569,7 +570,7 @@ class TPGMM(BaseMixture):
         """``log p(z)`` per sample (eq. 6.0.1), block by block."""
         out = np.empty(data.n_samples)
         for cols, block in self._blocks(data):
-            total, peak = _exp_normalize_columns(block)
+            total, peak = exp_normalize_columns(block)
             out[cols] = np.log(total) + peak
         return out
 
@@ -990,7 +991,7 @@ class TPGMM(BaseMixture):
         log_det = _gauss.log_det_from_cholesky(chol)  # (K, P)
         z = np.einsum("kpij,nkpj->nkpi", inv_l, X[:, None, None, :] - mean)
         log_n = -0.5 * ((z**2).sum(-1) + log_det + q * _gauss.LOG_2PI)  # (N, K, P)
-        return _logsumexp_rows(self._log_weights_ + log_n.sum(axis=-1))
+        return logsumexp_rows(self._log_weights_ + log_n.sum(axis=-1))
 
     def condition(
         self, X_in, in_features, out_features=None, frames=None

@@ -10,11 +10,11 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
 from .. import _gauss
+from .._numeric import TINY_COUNT
 from .._validation import check_int
 from ._em import BaseMixture, ConditionalMixture
 from ._gmm import GMM
 from ._wrapped_density import (
-    _EPS_NK,
     MAX_OFFSETS,
     check_period,
     circular_mean,
@@ -199,7 +199,7 @@ n_outputs_
             return
         # Images around each cluster's circular mean, so a cluster that straddles
         # the wrap is not averaged to the middle of the period.
-        nk = resp.sum(axis=0) + _EPS_NK
+        nk = resp.sum(axis=0) + TINY_COUNT
         weights = (resp / nk).T  # (K, N), columns sum to one
         values = np.broadcast_to(data, (resp.shape[1],) + data.shape)
         ref = circular_mean(values, weights, self.period_, axis=1)

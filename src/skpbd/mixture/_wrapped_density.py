@@ -36,13 +36,11 @@ from __future__ import annotations
 import numpy as np
 
 from .. import _gauss
+from .._numeric import BLOCK_ELEMENTS, TINY_COUNT
 
-_EPS_NK = 10.0 * np.finfo(float).eps
 # Largest lattice accepted: (2 n_tiles + 1) ** n_periodic grows geometrically, and
 # every E-step holds an (N, M, K) array.
 MAX_OFFSETS = 10_000
-# Elements of one (K, rows, M) block of the E-step (1 MiB of float64).
-_BLOCK_ELEMENTS = 2**17
 
 
 def check_period(period, n_features: int) -> np.ndarray:
@@ -280,7 +278,7 @@ def wrapped_log_prob(
     out = np.empty((n, m, k))
     # Blocks of samples keep the (K, rows, M) temporaries in cache: for N = 1e5
     # one block is ~6x slower than blocks of ~3000 rows (bench_wrapped.py).
-    rows = max(1, _BLOCK_ELEMENTS // (k * m))
+    rows = max(1, BLOCK_ELEMENTS // (k * m))
     for start in range(0, n, rows):
         block = slice(start, start + rows)
         white = _nearest(data[block], means, period) @ inv_t
@@ -337,7 +335,7 @@ def m_step(
     r = np.moveaxis(resp, -1, 0)  # (K, N, M)
     rho = r.sum(axis=2)  # (K, N)
     c = r.sum(axis=1)  # (K, M)
-    nk = rho.sum(axis=1) + _EPS_NK
+    nk = rho.sum(axis=1) + TINY_COUNT
     shift = (np.einsum("kn,knd->kd", rho, diff) - c @ offsets) / nk[:, None]
     e = diff - shift[:, None, :]  # eq. 2.3.7: mu_k = centre_k + shift_k
     et = np.swapaxes(e, 1, 2)
