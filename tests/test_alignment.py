@@ -2,6 +2,7 @@
 
 import functools
 import itertools
+import warnings
 
 import numpy as np
 import pytest
@@ -243,3 +244,60 @@ def test_align_reference_choice_and_errors():
         dtw_align([])
     with pytest.raises(ValueError, match=r"demos\[1\] contains NaN"):
         dtw_align([demos[0], np.full((3, 2), np.nan)])
+
+
+@pytest.mark.parametrize("scale", [2.0**-900, 1e-200, 1e-30, 1e30, 1e200, 2.0**900])
+@pytest.mark.parametrize("metric", ["euclidean", "sqeuclidean"])
+def test_path_and_cost_are_scale_equivariant(scale, metric):
+    """Scaling both trajectories by s keeps the path and scales the cost by s (s^2).
+
+    Before the fix, entries of 1e200 overflowed the squared distances and the
+    error blamed the band.
+    """
+    rng = np.random.default_rng(3)
+    x = np.cumsum(rng.normal(size=(40, 2)), axis=0)
+    y = np.cumsum(rng.normal(size=(55, 2)), axis=0)
+    path, cost = dtw_path(x, y, metric=metric)
+    power = 1 if metric == "euclidean" else 2
+    with np.errstate(over="ignore", under="ignore"):
+        expected = cost * np.float64(scale) ** power
+    if not np.isfinite(expected):
+        with pytest.raises(ValueError, match="overflows float64"):
+            dtw_path(x * scale, y * scale, metric=metric)
+        return
+    scaled_path, scaled_cost = dtw_path(x * scale, y * scale, metric=metric)
+    np.testing.assert_array_equal(scaled_path, path)
+    # Below the smallest normal number the cost rounds (to 0 for s^2 = 1e-400).
+    np.testing.assert_allclose(scaled_cost, expected, rtol=1e-13, atol=1e-300)
+
+
+def test_overflowing_cost_is_named_and_align_still_works():
+    x = np.linspace(0, 1, 30)[:, None] * 1e200
+    y = np.linspace(0, 1, 45)[:, None] ** 2 * 1e200
+    with pytest.raises(ValueError, match="overflows float64"):
+        dtw_path(x, y, metric="sqeuclidean")
+    aligned = dtw_align([x, y], metric="sqeuclidean")
+    assert np.isfinite(aligned).all()
+    np.testing.assert_allclose(
+        aligned / 1e200, dtw_align([x / 1e200, y / 1e200]), rtol=1e-14
+    )
+
+
+@pytest.mark.parametrize(
+    "call, name",
+    [
+        (lambda: dtw_path([1 + 5j, 2], [1, 2]), "x"),
+        (lambda: dtw_path([1, 2], np.array([1, 2j])), "y"),
+        (lambda: dtw_align([np.ones((3, 1)), np.ones((3, 1)) * 1j]), r"demos\[1\]"),
+        (
+            lambda: dtw_align([np.ones((3, 1))], reference=np.ones((3, 1)) * 1j),
+            "reference",
+        ),
+    ],
+)
+def test_complex_input_is_refused(call, name):
+    """Complex input was silently truncated (dtw_path([1+5j, 2], [1, 2]) cost 0)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=f"{name} must be real"):
+            call()

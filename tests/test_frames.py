@@ -267,3 +267,27 @@ def test_overflowing_inverse_is_refused():
     frames[1, 0, :2, :2] = 1e-200 * np.eye(2)
     with pytest.raises(ValueError, match=r"sample 1, frame 0 .*singular"):
         check_frames(frames)
+
+
+@pytest.mark.parametrize(
+    "call, name",
+    [
+        (lambda: from_affine(np.eye(2) * (1 + 1j), [0.0, 0.0]), "a"),
+        (lambda: from_affine(np.eye(2), [0.0, 1j]), "b"),
+        (lambda: from_rotation(np.array([0.5, 1j]), np.zeros((2, 2))), "rotation"),
+        (lambda: from_rotation(0.3, np.array([1.0, 2j])), "translation"),
+        (lambda: project(np.ones((2, 2)) * 1j, np.eye(3)[None]), "y"),
+        (lambda: project(np.ones((2, 2)), np.eye(3)[None] * (1 + 1j)), "frames"),
+        (lambda: unproject(np.ones((2, 1, 2)) * 1j, np.eye(3)[None]), "y_local"),
+        (lambda: invert(np.eye(3)[None] * (1 + 0j) + 1j), "frames"),
+        (lambda: check_frames(np.eye(3)[None].astype(complex)), "frames"),
+    ],
+)
+def test_complex_input_is_refused(call, name):
+    """Complex frames and points were cast to float with a ComplexWarning only."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=f"{name} must be real"):
+            call()

@@ -47,9 +47,39 @@ def check_choice(value, name: str, choices) -> str:
     return value
 
 
+def as_float_array(value, name: str) -> np.ndarray:
+    """``value`` as a float64 array, refusing complex and non-numeric input.
+
+    ``np.asarray(value, dtype=float)`` would drop the imaginary part of complex
+    input with only a ``ComplexWarning``; here it is a ``ValueError`` naming the
+    argument. A float64 array is returned as it is (no copy).
+
+    Parameters
+    ----------
+    value : array-like
+    name : str
+        Name of the argument, for the error message.
+
+    Returns
+    -------
+    ndarray of dtype float64
+    """
+    if type(value) is np.ndarray and value.dtype == np.float64:
+        return value
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged nested lists and the like
+        raise ValueError(f"{name} must be a numeric array; got {value!r}.") from exc
+    if arr.dtype.kind == "c":
+        raise ValueError(f"{name} must be real; got a complex array.")
+    if arr.dtype.kind not in "biuf":
+        raise ValueError(f"{name} must be a numeric array; got dtype {arr.dtype}.")
+    return arr.astype(np.float64, copy=False)
+
+
 def check_array_finite(arr, name: str, shape: tuple | None = None) -> np.ndarray:
-    """Float array with an optional exact shape, refusing NaN and inf."""
-    arr = np.asarray(arr, dtype=float)
+    """Float array with an optional exact shape, refusing complex, NaN and inf."""
+    arr = as_float_array(arr, name)
     if shape is not None and arr.shape != shape:
         raise ValueError(f"{name} must have shape {shape}; got {arr.shape}.")
     if not np.isfinite(arr).all():

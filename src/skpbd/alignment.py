@@ -29,13 +29,15 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial.distance import cdist
 
+from ._validation import as_float_array
+
 __all__ = ["dtw_align", "dtw_path"]
 
 _METRICS = ("euclidean", "sqeuclidean")
 
 
 def _check_trajectory(x: np.ndarray, name: str) -> np.ndarray:
-    x = np.asarray(x, dtype=float)
+    x = as_float_array(x, name)
     if x.ndim == 1:
         x = x[:, None]
     if x.ndim != 2 or x.shape[0] < 1 or x.shape[1] < 1:
@@ -81,6 +83,20 @@ def _accumulate(cost: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return acc
 
 
+def _common_scale(x: np.ndarray, y: np.ndarray) -> float:
+    """Power of two at or above the largest magnitude of ``x`` and ``y`` (1 if 0).
+
+    Dividing both trajectories by it is exact (only exponents change), so the
+    local costs, their sums and the optimal path are those of the raw data scaled
+    by one factor, without the overflow of squares of entries above ~1e154 or the
+    underflow of squares below ~1e-154.
+    """
+    peak = max(np.abs(x).max(), np.abs(y).max())
+    if peak == 0.0:
+        return 1.0
+    return float(np.ldexp(1.0, np.frexp(peak)[1]))
+
+
 def _backtrack(acc: np.ndarray) -> np.ndarray:
     """Optimal path from the end to (0, 0), preferring the diagonal on ties."""
     i, j = acc.shape[0] - 1, acc.shape[1] - 1
@@ -101,6 +117,42 @@ def _backtrack(acc: np.ndarray) -> np.ndarray:
                 j -= 1
         path.append((i, j))
     return np.array(path[::-1], dtype=np.intp)
+
+
+def _optimal_path(
+    x, y, band: int | None, metric: str
+) -> tuple[np.ndarray, float, float]:
+    """Validated DTW path, its cost on the scaled data, and the scale.
+
+    The cost of the raw data is ``scaled_cost * scale`` (``scale**2`` for
+    ``"sqeuclidean"``); see :func:`_common_scale`.
+    """
+    x = _check_trajectory(x, "x")
+    y = _check_trajectory(y, "y")
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(
+            f"x and y must have the same number of columns; got {x.shape[1]} and "
+            f"{y.shape[1]}."
+        )
+    if metric not in _METRICS:
+        raise ValueError(f"metric must be one of {_METRICS}; got {metric!r}.")
+    if band is not None and (
+        isinstance(band, bool) or not isinstance(band, (int, np.integer)) or band < 0
+    ):
+        raise ValueError(f"band must be None or a non-negative int; got {band!r}.")
+    t1, t2 = x.shape[0], y.shape[0]
+    lo, hi = _band_limits(t1, t2, band)
+    scale = _common_scale(x, y)
+    acc = _accumulate(cdist(x / scale, y / scale, metric=metric), lo, hi)
+    scaled_cost = float(acc[-1, -1])
+    if not np.isfinite(scaled_cost):
+        # Scaled entries are at most 1 in magnitude: only the band can cut the path.
+        raise ValueError(
+            f"band={band} is too narrow to align trajectories of lengths {t1} and "
+            f"{t2}; widen it or pass None (for T1 > 1, a radius of at least half "
+            "the slope (T2 - 1) / (T1 - 1) always connects the ends)."
+        )
+    return _backtrack(acc), scaled_cost, scale
 
 
 def dtw_path(
@@ -139,30 +191,16 @@ def dtw_path(
         On bad shapes or values, an unknown metric, a negative band, or a band too
         narrow to connect the two ends.
     """
-    x = _check_trajectory(x, "x")
-    y = _check_trajectory(y, "y")
-    if x.shape[1] != y.shape[1]:
-        raise ValueError(
-            f"x and y must have the same number of columns; got {x.shape[1]} and "
-            f"{y.shape[1]}."
-        )
-    if metric not in _METRICS:
-        raise ValueError(f"metric must be one of {_METRICS}; got {metric!r}.")
-    if band is not None and (
-        isinstance(band, bool) or not isinstance(band, (int, np.integer)) or band < 0
-    ):
-        raise ValueError(f"band must be None or a non-negative int; got {band!r}.")
-    t1, t2 = x.shape[0], y.shape[0]
-    lo, hi = _band_limits(t1, t2, band)
-    acc = _accumulate(cdist(x, y, metric=metric), lo, hi)
-    cost = float(acc[-1, -1])
+    path, scaled_cost, scale = _optimal_path(x, y, band, metric)
+    with np.errstate(over="ignore"):
+        cost = scaled_cost * (scale if metric == "euclidean" else scale * scale)
     if not np.isfinite(cost):
         raise ValueError(
-            f"band={band} is too narrow to align trajectories of lengths {t1} and "
-            f"{t2}; widen it or pass None (for T1 > 1, a radius of at least half "
-            "the slope (T2 - 1) / (T1 - 1) always connects the ends)."
+            f"the DTW cost of x and y overflows float64 (entries up to {scale:.1e} "
+            f"with metric={metric!r}); rescale the trajectories, or use "
+            "dtw_align, which needs the path only."
         )
-    return _backtrack(acc), cost
+    return path, cost
 
 
 def dtw_align(
@@ -218,7 +256,7 @@ def dtw_align(
     aligned = np.empty((len(demos), ref.shape[0], ref.shape[1]))
     paths = []
     for n, demo in enumerate(demos):
-        path, _ = dtw_path(demo, ref, band=band, metric=metric)
+        path, _, _ = _optimal_path(demo, ref, band, metric)
         # The path is monotone in j: each reference sample owns one block of pairs.
         starts = np.flatnonzero(np.diff(path[:, 1], prepend=-1))
         counts = np.diff(np.append(starts, len(path)))

@@ -18,6 +18,8 @@ import functools
 
 import numpy as np
 
+from ._validation import as_float_array
+
 __all__ = [
     "affine_parts",
     "check_frames",
@@ -144,7 +146,7 @@ def _check_and_invert(
     name: str = "frames",
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`check_frames`, also returning the inverse frames (same shape)."""
-    frames = np.asarray(frames, dtype=float)
+    frames = as_float_array(frames, name)
     if frames.ndim not in (3, 4) or frames.shape[-1] != frames.shape[-2]:
         raise ValueError(
             f"{name} must have shape (N, P, D+1, D+1) or (P, D+1, D+1) with square "
@@ -245,8 +247,8 @@ def from_affine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ValueError
         If the shapes do not fit, an entry is not finite or an ``A`` is singular.
     """
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
+    a = as_float_array(a, "a")
+    b = as_float_array(b, "b")
     if a.ndim < 2 or a.shape[-1] != a.shape[-2]:
         raise ValueError(f"a must have shape (..., D, D); got shape {a.shape}.")
     d = a.shape[-1]
@@ -284,7 +286,7 @@ def rotation_2d(angle: np.ndarray | float) -> np.ndarray:
     -------
     ndarray of shape (..., 2, 2)
     """
-    angle = np.asarray(angle, dtype=float)
+    angle = as_float_array(angle, "angle")
     c, s = np.cos(angle), np.sin(angle)
     return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
 
@@ -310,8 +312,8 @@ def from_rotation(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
         If a matrix is not a rotation (orthonormal with determinant +1, to 1e-8);
         use :func:`from_affine` for scaled or sheared frames.
     """
-    rotation = np.asarray(rotation, dtype=float)
-    translation = np.asarray(translation, dtype=float)
+    rotation = as_float_array(rotation, "rotation")
+    translation = as_float_array(translation, "translation")
     if translation.ndim < 1:
         raise ValueError(
             f"translation must have shape (..., D); got shape {translation.shape}."
@@ -339,7 +341,7 @@ def from_rotation(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
 
 def affine_parts(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Split homogeneous frames into ``A (..., D, D)`` and ``b (..., D)`` (views)."""
-    frames = np.asarray(frames, dtype=float)
+    frames = as_float_array(frames, "frames")
     d = frames.shape[-1] - 1
     return frames[..., :d, :d], frames[..., :d, d]
 
@@ -364,7 +366,7 @@ def invert(frames: np.ndarray) -> np.ndarray:
 
 
 def _check_points(y: np.ndarray, name: str, ndim: int) -> np.ndarray:
-    y = np.asarray(y, dtype=float)
+    y = as_float_array(y, name)
     if y.ndim != ndim:
         shape = "(N, D)" if ndim == 2 else "(N, P, D)"
         raise ValueError(f"{name} must have shape {shape}; got shape {y.shape}.")
