@@ -237,8 +237,12 @@ def test_large_translations_pass_the_frame_by_frame_test():
     frames = _good_frames()
     frames[2, 1, :2, 2] = [3e9, -1e9]
     inv = invert(frames)
+    # H H^{-1} - I is dominated by the rounding of b + A (-A^{-1} b): ~eps |b| cond(A).
+    scale = np.abs(frames).max() * np.linalg.cond(frames[..., :2, :2]).max()
     np.testing.assert_allclose(
-        frames @ inv, np.broadcast_to(np.eye(3), frames.shape), atol=1e-6
+        frames @ inv,
+        np.broadcast_to(np.eye(3), frames.shape),
+        atol=50 * np.finfo(float).eps * scale,
     )
     np.testing.assert_allclose(inv[2, 1, :2, :2], np.linalg.inv(frames[2, 1, :2, :2]))
 

@@ -68,7 +68,10 @@ def test_ellipse_patch_is_the_mahalanobis_level_set(a, b, phi, n_std):
         atol=1e-12 * 2 * n_std * max(a, b),  # eigh is accurate to eps * ||S||
     )
     pts = _patch_outline(patch)
-    assert_allclose(_mahalanobis_sq(pts, center, cov), n_std**2, rtol=1e-10)
+    # The outline is computed from an eigendecomposition: each point is accurate
+    # to ~eps * ||S||, so its squared Mahalanobis distance to ~eps * cond(S).
+    rtol = 100 * np.finfo(float).eps * np.linalg.cond(cov)
+    assert_allclose(_mahalanobis_sq(pts, center, cov), n_std**2, rtol=rtol)
     # The major half-axis points along phi (up to sign) when a > b.
     if a > b:
         tip = patch.get_patch_transform().transform([[0.0, 1.0]])[0] - center
