@@ -2,63 +2,13 @@
 
 from __future__ import annotations
 
-from functools import cached_property
-
 import numpy as np
 
 from .. import _gauss
-from .._numeric import (
-    BLOCK_ELEMENTS,
-    CANCELLATION_LIMIT,
-    TINY_COUNT,
-    exp_normalize_columns,
-)
 from .._validation import check_array_finite, check_choice, check_real
+from . import _estep, _stats
 from ._em import BaseMixture
-
-COVARIANCE_TYPES = ("full", "diag", "tied", "spherical")
-
-
-
-class _CenteredData:
-    """Training or query data centred on its mean, with lazily built statistics.
-
-    Centring makes the one-pass second moments of the M-step and the expanded
-    products of the E-step accurate; the shift is undone in the means.
-
-    Attributes
-    ----------
-    Z : ndarray of shape (N, D)
-    shift : ndarray of shape (D,)
-    augmented_t : ndarray of shape (D + 1, N)
-        ``(Z - shift)^T`` with a last row of ones (for the E-step product),
-        C-contiguous, built in one pass.
-    centered : ndarray of shape (N, D)
-        ``Z - shift``, a view of ``augmented_t``.
-    """
-
-    def __init__(self, Z: np.ndarray):
-        n, d = Z.shape
-        self.Z = Z
-        self.shift = Z.mean(axis=0)
-        self.augmented_t = np.empty((d + 1, n))
-        np.subtract(Z.T, self.shift[:, None], out=self.augmented_t[:d])
-        self.augmented_t[d] = 1.0
-        self.centered = self.augmented_t[:d].T
-
-    @cached_property
-    def upper(self) -> tuple[np.ndarray, np.ndarray]:
-        return np.triu_indices(self.Z.shape[1])
-
-    @cached_property
-    def squares(self) -> np.ndarray:
-        return self.centered**2
-
-    @cached_property
-    def products(self) -> np.ndarray:
-        """Upper-triangular entries of ``z z^T`` per sample, (N, D(D+1)/2)."""
-        i, j = self.upper
-        return self.centered[:, i] * self.centered[:, j]
+from ._stats import COVARIANCE_TYPES
 
 
 class GMM(BaseMixture):
@@ -251,7 +201,7 @@ class GMM(BaseMixture):
             self._full_precisions_init()
 
     def _em_data(self, Z):
-        return _CenteredData(Z)
+        return _stats.FrameData(Z)
 
     def _full_precisions_init(self) -> np.ndarray:
         """``precisions_init`` as full (K, D, D) matrices."""
@@ -279,55 +229,15 @@ class GMM(BaseMixture):
             )
 
     def _m_step(self, data, resp):
-        """M-step, eq. 2.0.6-2.0.8, then regularization (eq. 2.1.1-2.1.2)."""
-        nk = resp.sum(axis=0) + TINY_COUNT
-        means_c = (resp.T @ data.centered) / nk[:, None]
-        cov = self._scatter(data, resp, nk, means_c)
-        cov = _gauss.tikhonov(cov, self.reg_covar)
-        if self.eigenvalue_floor is not None:
-            cov = _gauss.eigenvalue_floor(cov, self.eigenvalue_floor)
-        self.weights_ = nk / nk.sum()
-        self.means_ = means_c + data.shift
-        self._set_covariances(cov)
-
-    def _scatter(self, data, resp, nk, means_c):
-        """Weighted covariances around the component means, (K, D, D)."""
-        d = data.Z.shape[1]
-        ctype = self.covariance_type
-        if ctype in ("diag", "spherical"):
-            var = (resp.T @ data.squares) / nk[:, None] - means_c**2
-            bad = self._cancelling(means_c, var)
-            if bad.any():
-                diff = data.centered[None] - means_c[bad][:, None]
-                var[bad] = (
-                    np.einsum("nk,knd->kd", resp[:, bad], diff**2) / nk[bad, None]
-                )
-            var = np.maximum(var, 0.0)
-            if ctype == "spherical":
-                var = np.repeat(var.mean(axis=1, keepdims=True), d, axis=1)
-            return var[:, :, None] * np.eye(d)
-        i, j = data.upper
-        second = (resp.T @ data.products) / nk[:, None]
-        cov = np.empty((len(nk), d, d))
-        cov[:, i, j] = second
-        cov[:, j, i] = second
-        cov -= means_c[:, :, None] * means_c[:, None, :]
-        bad = self._cancelling(means_c, np.diagonal(cov, axis1=1, axis2=2))
-        if bad.any():
-            diff = (data.centered[None] - means_c[bad][:, None]) * np.sqrt(
-                resp[:, bad].T
-            )[:, :, None]
-            cov[bad] = np.swapaxes(diff, 1, 2) @ diff / nk[bad, None, None]
-        if ctype == "tied":
-            cov = np.broadcast_to(
-                (nk[:, None, None] * cov).sum(0) / nk.sum(), cov.shape
-            )
-        return _gauss.symmetrize(cov)
-
-    def _cancelling(self, means_c, var) -> np.ndarray:
-        """Components whose one-pass moments would cancel badly, (K,) bool."""
-        spread = np.maximum(var, 0.0) + self.reg_covar + np.finfo(float).tiny
-        return (means_c**2 > CANCELLATION_LIMIT * spread).any(axis=1)
+        """M-step from the weighted statistics (eq. 2.0.6-2.0.8, 2.1.1-2.1.2)."""
+        diagonal = self.covariance_type in ("diag", "spherical")
+        stats = _stats.accumulate(data, resp, diagonal=diagonal)
+        weights, means, cov = _stats.m_step(
+            stats, self.covariance_type, self.reg_covar, self.eigenvalue_floor
+        )
+        self.weights_ = weights
+        self.means_ = means[:, 0]
+        self._set_covariances(cov[:, 0])
 
     def _set_covariances(self, cov):
         chol = _gauss.cholesky(cov, name="component covariance")
@@ -339,66 +249,22 @@ class GMM(BaseMixture):
         self.precisions_cholesky_ = np.ascontiguousarray(factor)
         self.precisions_ = precisions
 
-    def _blocks(self, data):
-        """Yield ``(columns, log pi_k + log N(z | mu_k, Sigma_k))`` block by block.
-
-        All K Mahalanobis distances of a block come from one matrix product,
-        ``[U_k^T, -U_k^T (mu_k - c)] [z - c; 1]`` on the centred data (eq. 2.0.3),
-        with the sample axis last: each yielded array is (K, block), fresh, and
-        small enough to stay in cache while the caller normalizes it. The
-        E-step is memory-bound, and the peak memory stays O(N K).
-        """
-        z_aug = data.augmented_t
-        d, n = z_aug.shape[0] - 1, z_aug.shape[1]
-        k = self.n_components
-        u = self.precisions_cholesky_
-        # Rows U_k^T / sqrt(2) and a last column -U_k^T (mu_k - c) / sqrt(2), so
-        # the squares sum to half the Mahalanobis distances.
-        u_aug = np.empty((k * d, d + 1))
-        u_aug[:, :d] = np.swapaxes(u, -1, -2).reshape(k * d, d)
-        u_aug[:, d] = -np.einsum("kd,kde->ke", self.means_ - data.shift, u).ravel()
-        u_aug *= np.sqrt(0.5)
-        log_det_prec = 2.0 * np.log(np.abs(np.diagonal(u, axis1=1, axis2=2))).sum(1)
-        with np.errstate(divide="ignore"):
-            log_w = np.log(self.weights_)
-        const = (log_w + 0.5 * (log_det_prec - d * _gauss.LOG_2PI))[:, None]
-        step = max(256, BLOCK_ELEMENTS // (k * d))
-        for start in range(0, n, step):
-            cols = slice(start, start + step)
-            proj = u_aug @ z_aug[:, cols]
-            np.square(proj, out=proj)
-            half_maha = np.add.reduce(proj.reshape(k, d, -1), axis=1)
-            yield cols, np.subtract(const, half_maha, out=half_maha)
+    # E-step (eq. 2.0.3, 2.0.5): the blocked kernel of _estep on the Cholesky
+    # factors of the precisions.
+    def _components(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.weights_, self.means_, self.precisions_cholesky_
 
     def _weighted_log_prob(self, data):
-        """``log pi_k + log N(z | mu_k, Sigma_k)``, (N, K) (eq. 2.0.5).
-
-        A Fortran-ordered view of the (K, N) blocks, so that reductions over
-        components run along contiguous memory.
-        """
-        out = np.empty((self.n_components, data.Z.shape[0]))
-        for cols, block in self._blocks(data):
-            out[:, cols] = block
-        return out.T
+        """``log pi_k + log N(z | mu_k, Sigma_k)``, (N, K) (eq. 2.0.5)."""
+        return _estep.weighted_log_prob(data, *self._components())
 
     def _log_likelihood(self, data) -> np.ndarray:
-        """``log p(z)`` (eq. 2.0.2), normalized block by block while in cache."""
-        out = np.empty(data.Z.shape[0])
-        for cols, block in self._blocks(data):
-            total, peak = exp_normalize_columns(block)
-            out[cols] = np.log(total) + peak
-        return out
+        """``log p(z)`` (eq. 2.0.2), (N,)."""
+        return _estep.log_likelihood(data, *self._components())
 
     def _e_step(self, data) -> tuple[np.ndarray, np.ndarray]:
-        """Log-normalizer and responsibilities (eq. 2.0.5), block by block."""
-        n = data.Z.shape[0]
-        log_norm = np.empty(n)
-        resp = np.empty((self.n_components, n))
-        for cols, block in self._blocks(data):
-            total, peak = exp_normalize_columns(block)
-            log_norm[cols] = np.log(total) + peak
-            np.divide(block, total, out=resp[:, cols])
-        return log_norm, resp.T
+        """Log-normalizer (N,) and responsibilities (N, K) (eq. 2.0.5)."""
+        return _estep.e_step(data, *self._components())
 
     def _n_parameters(self) -> int:
         k, d = self.n_components, self._n_joint

@@ -34,14 +34,11 @@ Implementation notes:
   components (and queries) and no separate inverse. GMR then runs on the factor
   itself (no mixture-level terms are built per situation), in a lane of a few
   dozen numpy calls for one query (the control tick).
-* The E-step sums the log-likelihoods of all frames (the product of eq. 6.0.1)
-  by one matrix product of the weights ``[m^T Lambda m, -2 Lambda m, Lambda_ab]``
-  with the data features ``[1, z, upper(z z^T)]`` of the centred data (built
-  once, in place), normalized in cache-sized blocks of a work array reused
-  across iterations; the M-step takes the weighted counts, means and second
-  moments from one matrix product of the responsibilities with the same
-  features, and the precision factors and log-determinants from one augmented
-  Cholesky factorization (``_gauss._cholesky_with_inverse``).
+* EM is the GMM's, frame by frame: the E-step (``_estep``) sums the
+  Mahalanobis distances of all frames (the product of eq. 6.0.1), each from the
+  Cholesky factor of the frame's precision on the centred data, in cache-sized
+  blocks; the M-step (``_stats``) takes the weighted counts, means and
+  covariances of every frame from one statistic of the shared responsibilities.
 * As in the report, each frame's Gaussian includes the inputs, so the input
   likelihood enters the E-step once per frame, and the product sharpens the
   input marginal (roughly ``Sigma^II / P``), which makes the GMR weights switch
@@ -51,95 +48,18 @@ Implementation notes:
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr
-from .._numeric import (
-    BLOCK_ELEMENTS,
-    CANCELLATION_LIMIT,
-    EXP_FLOOR,
-    TINY_COUNT,
-    exp_normalize_columns,
-    logsumexp_rows,
-)
+from .._numeric import EXP_FLOOR, logsumexp_rows
 from .._validation import check_array_finite, check_real, fast_rows
 from ..frames import _check_and_invert
+from . import _estep, _stats
 from ._em import BaseMixture, ConditionalMixture
 from ._gmm import GMM
-
-
-@functools.cache
-def _upper_layout(dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Index helpers for the upper triangle of ``dim x dim`` symmetric matrices.
-
-    Returns the flat positions of the upper-triangle entries (row-major), the
-    factor ``-1/2`` (diagonal) or ``-1`` (off-diagonal) that turns ``sum_ab
-    Lambda_ab z_a z_b`` over the triangle into ``-z^T Lambda z / 2``, and for
-    every entry of a full matrix its position in the triangle.
-    """
-    i, j = np.triu_indices(dim)
-    position = np.empty((dim, dim), dtype=np.intp)
-    position[i, j] = np.arange(len(i))
-    position[j, i] = np.arange(len(i))
-    return i * dim + j, np.where(i == j, -0.5, -1.0), position.ravel()
-
-
-class _FrameData:
-    """Every frame's joint data ``[x, y^(j)]``, centred, and its EM features.
-
-    ``features_t`` (1 + P Dj + P T, N), ``T = Dj (Dj + 1) / 2``, holds ``[1, z,
-    upper(z z^T)]`` of every sample (frame after frame for the last two), samples
-    last: the M-step's weighted counts, means and second moments, and the
-    E-step's quadratic forms, are each one matrix product with it (sample-last
-    and contiguous, both products run about twice as fast as with the
-    sample-first layout, measured at N = 2000). It is filled in place, without
-    temporaries of its size. Centring on the data mean keeps the one-pass
-    moments and the expanded quadratic forms accurate (as in the GMM); with one
-    frame the centred data are the GMM's.
-
-    ``centered_t`` (P, Dj, N) is the centred data (a view of the features) and
-    ``shift`` (P, Dj) the mean that was subtracted.
-    """
-
-    def __init__(self, Z: np.ndarray, n_in: int, n_frames: int):
-        n = Z.shape[0]
-        p, q = n_frames, n_in
-        d = (Z.shape[1] - q) // p
-        dj = q + d
-        self.n_frames, self.dim, self.n_samples = p, dj, n
-        self.upper_flat, self.half_pair_factor, self.full_from_upper = _upper_layout(dj)
-        t = len(self.upper_flat)
-        feats = np.empty((1 + p * dj + p * t, n))
-        feats[0] = 1.0
-        z_t = Z.T.copy()  # contiguous rows: the mean and the centring run 2-3x faster
-        mean = z_t.mean(axis=1)
-        z = feats[1 : 1 + p * dj].reshape(p, dj, n)
-        np.subtract(z_t[:q], mean[:q, None], out=z[:, :q])
-        np.subtract(z_t[q:].reshape(p, d, n), mean[q:].reshape(p, d, 1), out=z[:, q:])
-        # Upper-triangle products z_a z_b (b >= a), a row block per a.
-        products = feats[1 + p * dj :].reshape(p, t, n)
-        start = 0
-        for a in range(dj):
-            stop = start + dj - a
-            np.multiply(z[:, a : a + 1], z[:, a:], out=products[:, start:stop])
-            start = stop
-        self.features_t = feats
-        self.centered_t = z
-        self.shift = np.empty((p, dj))
-        self.shift[:, :q] = mean[:q]
-        self.shift[:, q:] = mean[q:].reshape(p, d)
-        self._scratch = None
-
-    def scratch(self, k: int) -> np.ndarray:
-        """A (K, N) work array for the E-step, kept between EM iterations."""
-        if self._scratch is None or self._scratch.shape[0] != k:
-            self._scratch = np.empty((k, self.n_samples))
-        return self._scratch
-
 
 # Value of the constant row appended to every stacked system (see
 # TPGMM._factor): it puts at least this squared on the last pivot of the
@@ -157,8 +77,6 @@ _NOT_FINITE = (
     "the prediction is not finite: the frames are too ill-conditioned for the "
     "fitted model (extreme scale or shear in A)."
 )
-# Added to every component's weighted count (as in the GMM), so that an empty
-# component keeps a positive weight and finite log-weight.
 
 
 def _product_gmr_terms(factor: np.ndarray, n_out: int, log_const: np.ndarray):
@@ -450,7 +368,7 @@ class TPGMM(BaseMixture):
         return np.hstack([X, y.reshape(n, p * d)])
 
     def _em_data(self, Z):
-        return _FrameData(Z, self.n_features_in_, self.n_frames_)
+        return _stats.FrameData(Z, self.n_frames_, self.n_features_in_)
 
     # --------------------------------------------------------------- EM hooks
     def _check_model_params(self, Z):
@@ -462,34 +380,15 @@ class TPGMM(BaseMixture):
         return (self.n_components, self.n_frames_, self._n_joint)
 
     def _m_step(self, data, resp):
-        """M-step, eq. 6.0.2-6.0.4, then regularization (eq. 2.1.1-2.1.2)."""
-        k, p, dj = resp.shape[1], data.n_frames, data.dim
-        # Counts, first and second moments of every frame at once, (K, F).
-        sums = resp.T @ data.features_t.T
-        nk = sums[:, 0] + TINY_COUNT
-        sums /= nk[:, None]
-        means_c = sums[:, 1 : 1 + p * dj].reshape(k, p, dj)
-        second = sums[:, 1 + p * dj :].reshape(k, p, -1)
-        cov = np.take(second, data.full_from_upper, axis=2).reshape(k, p, dj, dj)
-        cov -= means_c[..., :, None] * means_c[..., None, :]
-        diag = cov.reshape(k, p, dj * dj)[..., :: dj + 1]  # a view
-        # One-pass moments cancel for tight components far from the data centre:
-        # recompute those from centred differences (same rule as the GMM).
-        spread = np.maximum(diag, 0.0)
-        spread += self.reg_covar
-        bad = np.square(means_c) > CANCELLATION_LIMIT * spread
-        if bad.any():
-            kk, pp = np.nonzero(bad.any(axis=-1))
-            diff = data.centered_t[pp] - means_c[kk, pp][:, :, None]  # (B, Dj, N)
-            diff *= np.sqrt(resp[:, kk].T)[:, None, :]
-            cov[kk, pp] = diff @ np.swapaxes(diff, 1, 2) / nk[kk, None, None]
-        diag += self.reg_covar  # eq. 2.1.2, in place; symmetric by construction
-        if self.eigenvalue_floor is not None:
-            cov = _gauss.eigenvalue_floor(cov, self.eigenvalue_floor)
-        total = nk.sum()
-        self.weights_ = nk / total
-        self._log_weights_ = np.log(nk) - np.log(total)  # nk > 0
-        self.means_ = means_c + data.shift
+        """M-step, eq. 6.0.2-6.0.4, from the per-frame weighted statistics, then
+        regularization (eq. 2.1.1-2.1.2); the frames share the responsibilities."""
+        stats = _stats.accumulate(data, resp)
+        weights, means, cov = _stats.m_step(
+            stats, "full", self.reg_covar, self.eigenvalue_floor
+        )
+        self.weights_ = weights
+        self._log_weights_ = np.log(weights)  # weights > 0
+        self.means_ = means
         self._set_covariances(cov)
 
     def _apply_user_init(self) -> None:
@@ -498,81 +397,28 @@ class TPGMM(BaseMixture):
             self._log_weights_ = np.log(self.weights_)
 
     def _set_covariances(self, cov):
-        """``covariances_`` and the factors derived from them (one LAPACK call),
-        with the constant of the summed log-densities, ``(log|Lambda_k| - P Dj
-        log 2 pi) / 2`` summed over the frames."""
-        _, factor, log_det = _gauss._cholesky_with_inverse(
-            cov, name="component covariance"
-        )
-        p, dj = cov.shape[1:3]
+        """``covariances_`` and the factors derived from them (one LAPACK call)."""
+        _, factor, _ = _gauss._cholesky_with_inverse(cov, name="component covariance")
         self.covariances_ = cov
         self.precisions_cholesky_ = factor  # U = L^{-T}, a view
         self.precisions_ = factor @ np.swapaxes(factor, -1, -2)
-        self._log_density_const = -0.5 * (log_det.sum(axis=1) + p * dj * _gauss.LOG_2PI)
 
-    def _blocks(self, data):
-        """Yield ``(columns, log pi_k + sum_j log N(z^(j) | mu_kj, Sigma_kj))``.
-
-        Eq. 6.0.1 in the log domain. The Mahalanobis distances of all frames,
-        ``sum_j (z_j - m_kj)^T Lambda_kj (z_j - m_kj)``, expand into one matrix
-        product of the weights ``[m^T Lambda m, -2 Lambda m, (1|2) Lambda_ab]``
-        with the data features ``[1, z, upper(z z^T)]`` of the centred data,
-        scaled by -1/2 and with the constant of the log-density on the first.
-        The (K, block) arrays, samples last, are views of one work array reused
-        across iterations, each small enough to stay in cache while the caller
-        normalizes it.
-        """
-        k, p, dj = self.means_.shape
-        lam = self.precisions_
-        centre = self.means_ - data.shift
-        feats = data.features_t
-        weights = np.empty((k, feats.shape[0]))
-        eta = weights[:, 1 : 1 + p * dj].reshape(k, p, dj, 1)  # Lambda m, in place
-        np.matmul(lam, centre[..., None], out=eta)
-        const = self._log_weights_ + self._log_density_const
-        weights[:, 0] = const - 0.5 * np.einsum("kpi,kpi->k", eta[..., 0], centre)
-        np.multiply(
-            np.take(lam.reshape(k, p, dj * dj), data.upper_flat, axis=2),
-            data.half_pair_factor,
-            out=weights[:, 1 + p * dj :].reshape(k, p, -1),
-        )
-        const = const[:, None]
-        out = data.scratch(k)
-        step = max(256, BLOCK_ELEMENTS // k)
-        for start in range(0, data.n_samples, step):
-            cols = slice(start, start + step)
-            block = out[:, cols]
-            np.matmul(weights, feats[:, cols], out=block)
-            # maha >= 0: clip what the rounding of the expanded form pushed above.
-            np.minimum(block, const, out=block)
-            yield cols, block
+    # E-step (eq. 6.0.1): the blocked kernel of _estep, which sums the
+    # Mahalanobis distances of the frames.
+    def _components(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.weights_, self.means_, self.precisions_cholesky_
 
     def _weighted_log_prob(self, data):
         """``log pi_k + sum_j log N(z^(j) | mu_k^(j), Sigma_k^(j))``, (N, K)."""
-        out = np.empty((self.n_components, data.n_samples))
-        for cols, block in self._blocks(data):
-            out[:, cols] = block
-        return out.T
+        return _estep.weighted_log_prob(data, *self._components())
 
     def _e_step(self, data) -> tuple[np.ndarray, np.ndarray]:
-        """Log-normalizer (N,) and responsibilities (N, K) (eq. 6.0.1), normalized
-        block by block while in cache; the responsibilities are a view of the
-        work array, valid until the next E-step."""
-        log_norm = np.empty(data.n_samples)
-        for cols, block in self._blocks(data):
-            total, peak = exp_normalize_columns(block)
-            log_norm[cols] = np.log(total) + peak
-            np.reciprocal(total, out=total)
-            block *= total  # a multiplication is cheaper than a division
-        return log_norm, data.scratch(self.n_components).T
+        """Log-normalizer (N,) and responsibilities (N, K) (eq. 6.0.1)."""
+        return _estep.e_step(data, *self._components())
 
     def _log_likelihood(self, data) -> np.ndarray:
-        """``log p(z)`` per sample (eq. 6.0.1), block by block."""
-        out = np.empty(data.n_samples)
-        for cols, block in self._blocks(data):
-            total, peak = exp_normalize_columns(block)
-            out[cols] = np.log(total) + peak
-        return out
+        """``log p(z)`` per sample (eq. 6.0.1), (N,)."""
+        return _estep.log_likelihood(data, *self._components())
 
     def _n_parameters(self) -> int:
         """``K - 1`` weights and, per component and frame, a mean and a full

@@ -9,7 +9,6 @@ from __future__ import annotations
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
-from .. import _gauss
 from .._numeric import TINY_COUNT
 from .._validation import check_int
 from ._em import BaseMixture, ConditionalMixture
@@ -220,10 +219,15 @@ n_outputs_
 
     def _update(self, data, resp, ref, offsets) -> None:
         weights, means, cov = m_step(
-            data, resp, ref, self.period_, offsets, self.reg_covar, self.covariance_type
+            data,
+            resp,
+            ref,
+            self.period_,
+            offsets,
+            self.reg_covar,
+            self.covariance_type,
+            self.eigenvalue_floor,
         )
-        if self.eigenvalue_floor is not None:
-            cov = _gauss.eigenvalue_floor(cov, self.eigenvalue_floor)
         self.weights_ = weights
         self.means_ = means
         self._set_covariances(cov)

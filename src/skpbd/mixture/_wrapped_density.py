@@ -20,7 +20,9 @@ Numerical choices, each a deliberate departure from the letter of the report:
   sum runs over ``k`` only, so each point would carry ``M`` units of
   responsibility and the priors of eq. 2.3.6 would sum to ``M``.
 * **The M-step (eq. 2.3.7-2.3.8) uses per-component images**
-  ``mu_k + wrap(xi - mu_k) - v_m`` built around the current means; the updated
+  ``mu_k + wrap(xi - mu_k) - v_m`` built around the current means, reduced to
+  the weighted statistics of :mod:`._stats` (:func:`lattice_stats`) and turned
+  into parameters by the M-step every Gaussian mixture shares; the updated
   means are then wrapped back into one period, which leaves the density unchanged
   because it is periodic in ``mu_k``. As the window of images is re-centred at
   every E-step, this is EM for the untruncated wrapped model up to the neglected
@@ -37,6 +39,8 @@ import numpy as np
 
 from .. import _gauss
 from .._numeric import BLOCK_ELEMENTS, TINY_COUNT
+from ._stats import MomentStats
+from ._stats import m_step as stats_m_step
 
 # Largest lattice accepted: (2 n_tiles + 1) ** n_periodic grows geometrically, and
 # every E-step holds an (N, M, K) array.
@@ -94,6 +98,10 @@ def check_period(period, n_features: int) -> np.ndarray:
 def lattice(period: np.ndarray, n_tiles: int) -> np.ndarray:
     """Offsets ``v_m`` of the tiling, eq. 2.3.1-2.3.2.
 
+    The grid spans the periodic columns only: ``M`` depends on how many columns
+    are periodic, never on how many there are (any number of non-periodic
+    columns is fine).
+
     Parameters
     ----------
     period : ndarray of shape (D,)
@@ -106,14 +114,22 @@ def lattice(period: np.ndarray, n_tiles: int) -> np.ndarray:
     -------
     ndarray of shape (M, D)
         ``M = (2 n_tiles + 1) ** n_periodic`` offsets; rows are zero on the
-        non-periodic features, and the zero offset comes first.
+        non-periodic features, the zero offset comes first, and the last
+        periodic column varies fastest.
     """
+    periodic = np.flatnonzero(period > 0)
+    s = 2 * n_tiles + 1
     steps = np.arange(-n_tiles, n_tiles + 1, dtype=float)
     # Zero first: with n_tiles = 0 or no periodic feature the lattice is [0].
     steps = steps[np.argsort(np.abs(steps), kind="stable")]
-    axes = [steps * r if r > 0 else np.zeros(1) for r in period]
-    grid = np.meshgrid(*axes, indexing="ij")
-    return np.stack([g.ravel() for g in grid], axis=-1)
+    p = len(periodic)
+    # Row m holds the base-s digits of m, most significant first (no meshgrid,
+    # whose arrays are limited to 32 or 64 dimensions).
+    place = s ** np.arange(p - 1, -1, -1, dtype=np.int64)
+    digits = (np.arange(s**p, dtype=np.int64)[:, None] // place) % s
+    out = np.zeros((s**p, len(period)))
+    out[:, periodic] = steps[digits] * period[periodic]
+    return out
 
 
 def wrap(values: np.ndarray, period: np.ndarray) -> np.ndarray:
@@ -287,25 +303,22 @@ def wrapped_log_prob(
     return out
 
 
-def m_step(
+def lattice_stats(
     data: np.ndarray,
     resp: np.ndarray,
     ref: np.ndarray,
     period: np.ndarray,
     offsets: np.ndarray,
-    reg_covar: float,
-    covariance_type: str = "full",
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """M-step of the wrapped GMM, eq. 2.3.6-2.3.8.
+) -> MomentStats:
+    """The weighted statistic of the lattice images (eq. 2.3.6-2.3.8).
 
-    The images ``x_nmk = ref_k + d_nk - v_m``, ``d_nk = wrap(xi_n - ref_k)``, are
-    the points the E-step weighted (``ref`` = the means of that E-step). With
-    ``rho_nk = sum_m h_nmk`` and ``c_mk = sum_n h_nmk``, eq. 2.3.7 is
-    ``mu_k = ref_k + (sum_n rho_nk d_nk - sum_m c_mk v_m) / N_k`` and, with
-    ``e_nk = d_nk - (mu_k - ref_k)``, eq. 2.3.8 is
-    ``(sum_n rho e e^T - C - C^T + sum_m c v v^T) / N_k`` where
-    ``C = sum_nm h e v^T``: matrix products of the responsibilities, no array of
-    images.
+    The images ``x_nmk = c_k + d_nk - v_m``, ``d_nk = wrap(xi_n - c_k)``, are
+    the points the E-step weighted (``c`` = ``ref`` on periodic columns, 0
+    elsewhere). With ``rho_nk = sum_m h_nmk`` and ``c_mk = sum_n h_nmk``, their
+    weighted mean is ``c_k + (sum_n rho_nk d_nk - sum_m c_mk v_m) / N_k`` and,
+    with ``e_nk = d_nk - (mu_k - c_k)``, their weighted covariance is ``(sum_n
+    rho e e^T - C - C^T + sum_m c v v^T) / N_k`` where ``C = sum_nm h e v^T``:
+    matrix products of the responsibilities, no array of images.
 
     Parameters
     ----------
@@ -317,9 +330,54 @@ def m_step(
         columns).
     period : ndarray of shape (D,)
     offsets : ndarray of shape (M, D)
+
+    Returns
+    -------
+    MomentStats
+        ``mean`` (K, D) about ``origin`` (K, D), the centres, in the unwrapped
+        chart around ``ref``; ``cov`` (K, D, D). Merged and scaled like any
+        statistic of :mod:`skpbd.mixture._stats`.
+    """
+    # Non-periodic columns are taken around 0, so that d is the raw data there.
+    centre = np.where(period > 0, ref, 0.0)
+    diff = _nearest(data, centre, period)  # (K, N, D)
+    r = np.moveaxis(resp, -1, 0)  # (K, N, M)
+    rho = r.sum(axis=2)  # (K, N)
+    c = r.sum(axis=1)  # (K, M)
+    count = rho.sum(axis=1)
+    nk = count + TINY_COUNT
+    shift = (np.einsum("kn,knd->kd", rho, diff) - c @ offsets) / nk[:, None]
+    e = diff - shift[:, None, :]  # eq. 2.3.7: mu_k = centre_k + shift_k
+    et = np.swapaxes(e, 1, 2)
+    cross = (et @ r) @ offsets  # (K, D, D)
+    scatter = (et * rho[:, None, :]) @ e - cross - np.swapaxes(cross, 1, 2)
+    scatter += np.einsum("km,md,me->kde", c, offsets, offsets)
+    scatter /= nk[:, None, None]  # eq. 2.3.8
+    return MomentStats(count, shift, _gauss.symmetrize(scatter), centre)
+
+
+def m_step(
+    data: np.ndarray,
+    resp: np.ndarray,
+    ref: np.ndarray,
+    period: np.ndarray,
+    offsets: np.ndarray,
+    reg_covar: float,
+    covariance_type: str = "full",
+    eigenvalue_floor: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """M-step of the wrapped GMM, eq. 2.3.6-2.3.8: :func:`lattice_stats`, then the
+    shared M-step from statistics (:func:`skpbd.mixture._stats.m_step`).
+
+    Parameters
+    ----------
+    data, resp, ref, period, offsets
+        As in :func:`lattice_stats`.
     reg_covar : float
         Tikhonov term (eq. 2.1.2) added to the covariances computed here.
     covariance_type : {"full", "diag", "tied", "spherical"}, default="full"
+    eigenvalue_floor : float or None, default=None
+        Eq. 2.1.1, after the Tikhonov term.
 
     Returns
     -------
@@ -329,38 +387,11 @@ def m_step(
     covariances : ndarray of shape (K, D, D)
         Full matrices whatever ``covariance_type``.
     """
-    # Non-periodic columns are taken around 0, so that d is the raw data there.
-    centre = np.where(period > 0, ref, 0.0)
-    diff = _nearest(data, centre, period)  # (K, N, D)
-    r = np.moveaxis(resp, -1, 0)  # (K, N, M)
-    rho = r.sum(axis=2)  # (K, N)
-    c = r.sum(axis=1)  # (K, M)
-    nk = rho.sum(axis=1) + TINY_COUNT
-    shift = (np.einsum("kn,knd->kd", rho, diff) - c @ offsets) / nk[:, None]
-    e = diff - shift[:, None, :]  # eq. 2.3.7: mu_k = centre_k + shift_k
-    et = np.swapaxes(e, 1, 2)
-    cross = (et @ r) @ offsets  # (K, D, D)
-    scatter = (et * rho[:, None, :]) @ e - cross - np.swapaxes(cross, 1, 2)
-    scatter += np.einsum("km,md,me->kde", c, offsets, offsets)
-    scatter /= nk[:, None, None]  # eq. 2.3.8
-    # Then the Tikhonov term, on what was just computed (eq. 2.1.2).
-    covariances = _constrain(_gauss.symmetrize(scatter), nk, covariance_type)
-    covariances = _gauss.tikhonov(covariances, reg_covar)
-    return nk / nk.sum(), wrap(centre + shift, period), covariances  # eq. 2.3.6
-
-
-def _constrain(scatter: np.ndarray, nk: np.ndarray, covariance_type: str) -> np.ndarray:
-    """Project full per-component scatter matrices onto a covariance family."""
-    k, d, _ = scatter.shape
-    if covariance_type == "full":
-        return scatter
-    if covariance_type == "tied":
-        tied = np.tensordot(nk / nk.sum(), scatter, axes=1)
-        return np.broadcast_to(tied, (k, d, d)).copy()
-    diag = np.diagonal(scatter, axis1=1, axis2=2)
-    if covariance_type == "spherical":
-        diag = np.repeat(diag.mean(axis=1, keepdims=True), d, axis=1)
-    return diag[:, :, None] * np.eye(d)
+    stats = lattice_stats(data, resp, ref, period, offsets)
+    weights, means, covariances = stats_m_step(
+        stats, covariance_type, reg_covar, eigenvalue_floor
+    )
+    return weights, wrap(means, period), covariances  # eq. 2.3.6
 
 
 # ---------------------------------------------------------------- wrapped GMR

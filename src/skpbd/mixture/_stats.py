@@ -1,0 +1,385 @@
+"""Weighted sufficient statistics of Gaussian components, and the M-step from them.
+
+Every Gaussian mixture of skpbd (GMM of any covariance type, TPGMM per frame,
+WrappedGMM over its lattice images) reduces its data and responsibilities to the
+same statistics per component (and frame): the weighted count ``n_k = sum_n
+r_nk``, mean ``m_k = sum_n r_nk x_n / n_k`` and covariance ``C_k = sum_n r_nk
+(x_n - m_k)(x_n - m_k)^T / n_k`` (report eq. 2.0.6-2.0.8). They are kept in this
+centred form, never as raw second moments, so that they stay accurate far from
+the origin and combine without cancellation:
+
+* :func:`accumulate` computes them from data and responsibilities, in blocks of
+  samples that fit in cache, with one matrix product per block;
+* :func:`add` merges two statistics (two blocks of data, two workers of a
+  distributed EM, the running and the new statistic of online EM): the
+  statistic of two halves of the data, added, is that of the whole to round-off;
+* :func:`scale` multiplies the weight of a statistic (stepwise EM, forgetting);
+* :func:`m_step` turns a statistic into weights, means and regularized
+  covariances of a covariance type (eq. 2.0.6-2.0.8, 2.1.1-2.1.2).
+
+``FrameData`` is the data both steps of the blocked EM read: centred, samples
+last, one block of rows per frame (one frame for a plain GMM).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .. import _gauss
+from .._numeric import BLOCK_ELEMENTS, CANCELLATION_LIMIT, TINY_COUNT
+
+__all__ = [
+    "COVARIANCE_TYPES",
+    "FrameData",
+    "MomentStats",
+    "accumulate",
+    "add",
+    "m_step",
+    "scale",
+]
+
+COVARIANCE_TYPES = ("full", "diag", "tied", "spherical")
+
+
+class FrameData:
+    """Data of one or more frames, centred on the data mean, samples last.
+
+    The joint rows ``[x, y^(1), ..., y^(P)]`` of a TPGMM are seen as ``P``
+    frames ``z^(j) = [x, y^(j)]`` of ``Dj = n_in + D`` columns each (the inputs
+    repeated in every frame); a plain mixture is one frame of all its columns.
+    Centring makes the one-pass moments of :func:`accumulate` and the
+    Mahalanobis distances of the E-step accurate; the shift is undone in the
+    means.
+
+    Parameters
+    ----------
+    Z : ndarray of shape (N, n_in + P * D)
+    n_frames : int, default=1
+        ``P``.
+    n_in : int, default=0
+        Columns shared by every frame (the inputs ``x``); ignored for one frame.
+
+    Attributes
+    ----------
+    augmented : ndarray of shape (P, Dj + 1, N)
+        ``[z^(j) - shift_j; 1]`` per frame, C-contiguous.
+    centered : ndarray of shape (P, Dj, N)
+        ``z^(j) - shift_j``, a view of ``augmented``.
+    shift : ndarray of shape (P, Dj)
+        The subtracted mean.
+    n_samples, n_frames, dim : int
+        ``N``, ``P`` and ``Dj``.
+    """
+
+    def __init__(self, Z: np.ndarray, n_frames: int = 1, n_in: int = 0):
+        n, width = Z.shape
+        p = n_frames
+        q = n_in if p > 1 else 0
+        d = (width - q) // p
+        dj = q + d
+        self.n_samples, self.n_frames, self.dim = n, p, dj
+        mean = Z.mean(axis=0)
+        self.augmented = np.empty((p, dj + 1, n))
+        z = self.augmented[:, :dj]
+        if p == 1:
+            np.subtract(Z.T, mean[:, None], out=z[0])
+        else:
+            z_t = Z.T.copy()  # contiguous rows: the centring runs 2-3x faster
+            np.subtract(z_t[:q], mean[:q, None], out=z[:, :q])
+            np.subtract(
+                z_t[q:].reshape(p, d, n), mean[q:].reshape(p, d, 1), out=z[:, q:]
+            )
+        self.augmented[:, dj] = 1.0
+        self.centered = z
+        self.shift = np.empty((p, dj))
+        self.shift[:, :q] = mean[:q]
+        self.shift[:, q:] = mean[q:].reshape(p, d)
+
+
+class MomentStats(NamedTuple):
+    """Weighted count, mean and covariance of every component (and frame).
+
+    ``G`` is the frame axis ``(P,)`` of :class:`FrameData` (``P = 1`` for a
+    plain mixture) or empty; every function here accepts any ``G``.
+
+    Attributes
+    ----------
+    count : ndarray of shape (K,)
+        ``n_k = sum_n r_nk``.
+    mean : ndarray of shape (K, *G, D)
+        ``sum_n r_nk x_n / n_k - origin``: the mean relative to ``origin``.
+    cov : ndarray of shape (K, *G, D, D), or (K, *G, D) when diagonal
+        ``sum_n r_nk (x_n - m_k)(x_n - m_k)^T / n_k`` (the biased weighted
+        covariance), or its diagonal.
+    origin : ndarray broadcastable to ``mean``, or float, default=0.0
+        Reference point of ``mean`` (:func:`accumulate` uses the data centre).
+        Keeping it apart makes the difference of two means, in :func:`add`,
+        exact to round-off of the means' own size, not of the origin's: blocks
+        of data far from 0 merge as accurately as data near 0.
+
+    The divisions use ``n_k + TINY_COUNT`` so that an empty component has a
+    finite statistic (mean at the origin, covariance 0).
+    """
+
+    count: np.ndarray
+    mean: np.ndarray
+    cov: np.ndarray
+    origin: np.ndarray | float = 0.0
+
+    @property
+    def diagonal(self) -> bool:
+        """True when ``cov`` holds the variances only."""
+        return self.cov.ndim == self.mean.ndim
+
+    @property
+    def location(self) -> np.ndarray:
+        """The component means ``origin + mean``, (K, *G, D)."""
+        return self.origin + self.mean
+
+
+def _second_moments(
+    data: FrameData, r: np.ndarray, diagonal: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted sums of ``[z, 1]`` (K, P, Dj + 1) and of ``z_a z_b`` for the
+    upper triangle (K, P, T), or of ``z_a^2`` (K, P, Dj) when ``diagonal``.
+
+    The products are formed per block of samples in a scratch array that stays
+    in cache (no (N, Dj^2) array is kept) and summed by one matrix product per
+    block; ``r`` is (K, N).
+    """
+    p, dj, n = data.centered.shape
+    k = r.shape[0]
+    first = (r @ data.augmented.reshape(p * (dj + 1), n).T).reshape(k, p, dj + 1)
+    t = dj if diagonal else dj * (dj + 1) // 2
+    second = np.zeros((k, p * t))
+    step = max(256, BLOCK_ELEMENTS // (p * t))
+    scratch = np.empty((p, t, min(step, n)))
+    z = data.centered
+    for start in range(0, n, step):
+        stop = min(start + step, n)
+        zb = z[:, :, start:stop]
+        buf = scratch[:, :, : stop - start]
+        if diagonal:
+            np.square(zb, out=buf)
+        else:
+            row = 0
+            for a in range(dj):
+                np.multiply(zb[:, a : a + 1], zb[:, a:], out=buf[:, row : row + dj - a])
+                row += dj - a
+        second += r[:, start:stop] @ buf.reshape(p * t, -1).T
+    return first, second.reshape(k, p, t)
+
+
+def accumulate(
+    data: FrameData, resp: np.ndarray, diagonal: bool = False
+) -> MomentStats:
+    """The statistic of data weighted by responsibilities (eq. 2.0.6-2.0.8).
+
+    One-pass moments about the data centre ``data.shift``, from one matrix
+    product per cache-sized block of samples; components (and frames) whose
+    mean is so far from that centre, relative to their spread, that the
+    one-pass covariance would cancel (``CANCELLATION_LIMIT``) are recomputed
+    from centred differences, also block by block.
+
+    Parameters
+    ----------
+    data : FrameData
+    resp : ndarray of shape (N, K)
+        Non-negative weights (responsibilities); every frame shares them.
+    diagonal : bool, default=False
+        Accumulate the variances only (enough for ``'diag'`` and
+        ``'spherical'``; ``D`` products per sample instead of ``D (D + 1) / 2``).
+
+    Returns
+    -------
+    MomentStats
+        ``mean`` (K, P, Dj) about ``origin = data.shift`` (1, P, Dj), ``cov``
+        (K, P, Dj, Dj) or (K, P, Dj).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.mixture._stats import FrameData, accumulate
+    >>> Z = np.array([[0.0, 1.0], [2.0, 3.0], [4.0, 8.0]])
+    >>> stats = accumulate(FrameData(Z), np.ones((3, 1)))
+    >>> stats.location[0, 0], np.allclose(stats.cov[0, 0], np.cov(Z.T, bias=True))
+    (array([2., 4.]), True)
+    """
+    r = resp.T
+    p, dj, _ = data.centered.shape
+    k = r.shape[0]
+    first, second = _second_moments(data, r, diagonal)
+    count = r.sum(axis=1)
+    nk = count + TINY_COUNT
+    means_c = first[:, :, :dj] / nk[:, None, None]
+    second /= nk[:, None, None]
+    if diagonal:
+        cov = second - means_c**2
+        var = cov
+    else:
+        i, j = np.triu_indices(dj)
+        cov = np.empty((k, p, dj, dj))
+        cov[..., i, j] = second
+        cov[..., j, i] = second
+        cov -= means_c[..., :, None] * means_c[..., None, :]
+        var = np.diagonal(cov, axis1=-2, axis2=-1)
+    spread = np.maximum(var, 0.0) + np.finfo(float).tiny
+    kk, pp = np.nonzero((means_c**2 > CANCELLATION_LIMIT * spread).any(axis=-1))
+    if kk.size:
+        cov[kk, pp] = _centred_scatter(data, r, kk, pp, means_c[kk, pp], diagonal)
+        cov[kk, pp] /= nk[kk].reshape((-1,) + (1,) * (cov.ndim - 2))
+    if diagonal:
+        np.maximum(cov, 0.0, out=cov)
+    return MomentStats(count, means_c, cov, data.shift[None])
+
+
+def _centred_scatter(data, r, kk, pp, centre, diagonal) -> np.ndarray:
+    """``sum_n r_nk (z_n - m)(z_n - m)^T`` (or its diagonal) for the pairs
+    ``(kk, pp)`` of component and frame, block by block: (B, Dj, Dj) or (B, Dj)."""
+    dj, n = data.dim, data.n_samples
+    b = len(kk)
+    out = np.zeros((b, dj) if diagonal else (b, dj, dj))
+    step = max(256, BLOCK_ELEMENTS // (b * dj))
+    for start in range(0, n, step):
+        cols = slice(start, start + step)
+        diff = data.centered[pp, :, cols] - centre[:, :, None]  # (B, Dj, block)
+        weights = r[kk, cols]
+        if diagonal:
+            out += np.einsum("bn,bdn->bd", weights, diff**2)
+        else:
+            diff *= np.sqrt(weights)[:, None, :]
+            out += diff @ np.swapaxes(diff, 1, 2)
+    return out
+
+
+def add(a: MomentStats, b: MomentStats) -> MomentStats:
+    """The statistic of the union of the data behind ``a`` and ``b``.
+
+    Chan, Golub and LeVeque's pairwise update: with ``delta = m_b - m_a``,
+    ``m = m_a + (n_b / n) delta`` and ``C = (n_a C_a + n_b C_b) / n + (n_a n_b
+    / n^2) delta delta^T``; no raw second moment, so no cancellation. The
+    result keeps ``a``'s origin; ``delta`` is taken as ``(origin_b - origin_a)
+    + (mean_b - mean_a)``.
+
+    Parameters
+    ----------
+    a, b : MomentStats
+        Same shapes, both full or both diagonal.
+
+    Returns
+    -------
+    MomentStats
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.mixture._stats import FrameData, accumulate, add
+    >>> Z = np.random.default_rng(0).normal(size=(10, 2))
+    >>> r = np.ones((10, 1))
+    >>> whole = accumulate(FrameData(Z), r)
+    >>> halves = add(accumulate(FrameData(Z[:4]), r[:4]),
+    ...              accumulate(FrameData(Z[4:]), r[4:]))
+    >>> bool(np.allclose(whole.cov, halves.cov))
+    True
+    """
+    if a.cov.shape != b.cov.shape or a.mean.shape != b.mean.shape:
+        raise ValueError(
+            "add takes two statistics of the same shapes; got means "
+            f"{a.mean.shape} and {b.mean.shape}, covariances {a.cov.shape} and "
+            f"{b.cov.shape}."
+        )
+    count = a.count + b.count
+    total = count + TINY_COUNT
+    wa, wb = a.count / total, b.count / total
+    lead = (-1,) + (1,) * (a.mean.ndim - 1)
+    delta = (b.origin - a.origin) + (b.mean - a.mean)
+    mean = a.mean + wb.reshape(lead) * delta
+    lead_cov = (-1,) + (1,) * (a.cov.ndim - 1)
+    if a.diagonal:
+        outer = delta**2
+    else:
+        outer = delta[..., :, None] * delta[..., None, :]
+    cov = (
+        wa.reshape(lead_cov) * a.cov
+        + wb.reshape(lead_cov) * b.cov
+        + (wa * wb).reshape(lead_cov) * outer
+    )
+    return MomentStats(count, mean, cov, a.origin)
+
+
+def scale(stats: MomentStats, factor: float) -> MomentStats:
+    """The statistic with every weight multiplied by ``factor`` (>= 0).
+
+    Only the counts change: the mean and covariance are weighted averages.
+    Stepwise EM's update ``(1 - rho) S + rho s`` is
+    ``add(scale(S, 1 - rho), scale(s, rho))``.
+
+    Parameters
+    ----------
+    stats : MomentStats
+    factor : float
+
+    Returns
+    -------
+    MomentStats
+    """
+    return stats._replace(count=stats.count * factor)
+
+
+def m_step(
+    stats: MomentStats,
+    covariance_type: str,
+    reg_covar: float,
+    eigenvalue_floor: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Weights, means and regularized covariances from a statistic.
+
+    Eq. 2.0.6-2.0.8 with the covariance constrained to ``covariance_type``,
+    then the Tikhonov term on what was computed (eq. 2.1.2) and, if asked, the
+    eigenvalue floor (eq. 2.1.1).
+
+    Parameters
+    ----------
+    stats : MomentStats
+        Full, or diagonal for ``'diag'`` and ``'spherical'``.
+    covariance_type : {'full', 'diag', 'tied', 'spherical'}
+        ``'tied'`` pools the component covariances weighted by their counts,
+        per frame.
+    reg_covar : float
+        Added to every diagonal entry.
+    eigenvalue_floor : float or None, default=None
+
+    Returns
+    -------
+    weights : ndarray of shape (K,)
+        ``(n_k + TINY_COUNT) / sum``, positive.
+    means : ndarray of shape (K, *G, D)
+        ``origin + mean``.
+    covariances : ndarray of shape (K, *G, D, D)
+        Full matrices whatever ``covariance_type``.
+    """
+    nk = stats.count + TINY_COUNT
+    d = stats.mean.shape[-1]
+    if covariance_type in ("diag", "spherical"):
+        var = (
+            stats.cov if stats.diagonal else np.diagonal(stats.cov, axis1=-2, axis2=-1)
+        )
+        if covariance_type == "spherical":
+            var = np.repeat(var.mean(axis=-1, keepdims=True), d, axis=-1)
+        cov = var[..., :, None] * np.eye(d)
+    elif stats.diagonal:
+        raise ValueError(
+            f"covariance_type={covariance_type!r} needs full covariances; "
+            "accumulate the statistic with diagonal=False."
+        )
+    elif covariance_type == "tied":
+        pooled = np.tensordot(nk, stats.cov, axes=1) / nk.sum()
+        cov = np.broadcast_to(pooled, stats.cov.shape)
+    else:
+        cov = stats.cov
+    cov = _gauss.tikhonov(_gauss.symmetrize(cov), reg_covar)
+    if eigenvalue_floor is not None:
+        cov = _gauss.eigenvalue_floor(cov, eigenvalue_floor)
+    return nk / nk.sum(), stats.location, cov
