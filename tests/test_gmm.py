@@ -42,12 +42,14 @@ def test_same_path_as_sklearn(ctype):
             weights_init=start.weights_,
             means_init=start.means_,
             precisions_init=start.precisions_,
-            max_iter=25,
+            # Few enough that the bound still rises at every iteration: with
+            # tol=0, GMM stops where it no longer does (scikit-learn never).
+            max_iter=10,
             tol=0.0,
         )
         ref = GaussianMixture(3, covariance_type=ctype, **init).fit(X)
         ours = GMM(3, covariance_type=ctype, **init).fit(X)
-    assert ours.n_iter_ == ref.n_iter_ == 25
+    assert ours.n_iter_ == ref.n_iter_ == 10
     rtol = 1e-8  # relative; observed differences are ~1e-14
     np.testing.assert_allclose(ours.weights_, ref.weights_, rtol=rtol)
     np.testing.assert_allclose(ours.means_, ref.means_, rtol=rtol)

@@ -10,18 +10,21 @@ parameter count and how to save/restore its fitted state.
 The loop follows report §2 (eq. 2.0.4-2.0.8): E-step responsibilities from the
 log-domain weighted likelihoods, normalized with a log-sum-exp over every axis but
 the sample axis (so wrapped models normalize over lattice offsets and components
-together), then the model's M-step. It stops when the mean log-likelihood changes
-by less than ``tol``; like ``sklearn.mixture.GaussianMixture``, ``lower_bound_``
-is the mean log-likelihood computed in the last E-step.
+together), then the model's M-step. It stops when the mean log-likelihood rises by
+at most ``tol`` (see :func:`_stopped`); like ``sklearn.mixture.GaussianMixture``,
+``lower_bound_`` is the mean log-likelihood computed in the last E-step and
+``lower_bounds_`` holds one per iteration.
 """
 
 from __future__ import annotations
 
+import os
 import warnings
 from time import perf_counter
 from typing import NamedTuple
 
 import numpy as np
+import scipy.sparse
 from sklearn.base import BaseEstimator, DensityMixin, TransformerMixin
 from sklearn.cluster import KMeans, kmeans_plusplus
 from sklearn.exceptions import ConvergenceWarning
@@ -39,7 +42,129 @@ from .._validation import (
     fast_rows,
 )
 
-INIT_METHODS = ("kmeans", "k-means++", "random", "time")
+INIT_METHODS = ("kmeans", "k-means++", "random", "random_from_data", "time")
+
+# Largest relative asymmetry, max|P - P^T| / max|P| per matrix, accepted in a
+# user's precision matrix (then symmetrized): well above the rounding of an inverse
+# computed in float64 (about eps * cond, 2e-7 at cond = 1e9), far below any
+# asymmetry that is not rounding (a triangular factor passed by mistake is O(1)).
+SYMMETRY_RTOL = 1e-6
+
+# float64 arrays of shape (N, K) that EM holds at once: the responsibilities that
+# the M-step reads, and the weighted log-likelihoods of the next E-step with the
+# responsibilities normalized from them.
+_RESP_ARRAYS = 3
+
+
+def physical_memory() -> int | None:
+    """Bytes of physical memory of this machine, or None where the OS does not say.
+
+    The bound above which :func:`check_memory` refuses a request: what needs more
+    cannot be held, whatever else runs.
+    """
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):  # not POSIX (Windows)
+        return None
+
+
+def _format_bytes(n_bytes: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if n_bytes < 1000 or unit == "TB":
+            return f"{n_bytes:.3g} {unit}"
+        n_bytes /= 1000
+    raise AssertionError("unreachable")
+
+
+def check_memory(n_bytes: int, request: str, advice: str) -> None:
+    """Refuse a request whose arrays would not fit in this machine's memory.
+
+    Parameters
+    ----------
+    n_bytes : int
+        Estimated peak bytes of the request, computed before allocating.
+    request : str
+        What is asked, for the message (e.g. ``"sample(n_samples=10000000000)"``).
+    advice : str
+        How to ask for less.
+
+    Raises
+    ------
+    ValueError
+        If ``n_bytes`` exceeds :func:`physical_memory`; the message gives both
+        figures.
+    """
+    limit = physical_memory()
+    if limit is not None and n_bytes > limit:
+        raise ValueError(
+            f"{request} needs about {_format_bytes(n_bytes)} of memory, more than "
+            f"this machine's {_format_bytes(limit)} of physical memory. {advice}"
+        )
+
+
+def check_precisions(precisions, name: str, shape: tuple) -> np.ndarray:
+    """User precision matrices: shape, finite, symmetric, positive definite.
+
+    Parameters
+    ----------
+    precisions : array-like of shape (..., D, D)
+    name : str
+        Argument name for the messages.
+    shape : tuple
+        The exact shape expected.
+
+    Returns
+    -------
+    ndarray of shape ``shape``
+        The matrices, symmetrized (their asymmetry is at most ``SYMMETRY_RTOL``
+        of their largest entry).
+
+    Raises
+    ------
+    ValueError
+        Naming ``name``, if a matrix has the wrong shape, a non-finite entry, an
+        asymmetry above ``SYMMETRY_RTOL`` or a non-positive eigenvalue.
+    """
+    p = check_array_finite(precisions, name, shape)
+    asym = np.abs(p - np.swapaxes(p, -1, -2)).max(axis=(-2, -1))
+    scale = np.abs(p).max(axis=(-2, -1))
+    bad = asym > SYMMETRY_RTOL * scale
+    if bad.any():
+        where = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(
+            f"{name} must hold symmetric matrices; the one at index {where} differs "
+            f"from its transpose by {asym[where]:.3g} (its largest entry is "
+            f"{scale[where]:.3g})."
+        )
+    p = _gauss.symmetrize(p)
+    _gauss.cholesky(p, name=name)  # raises, naming it, unless positive definite
+    return p
+
+
+def _refuse_sparse(value, name: str) -> None:
+    """TypeError for a sparse matrix: the mixtures need dense arrays.
+
+    scikit-learn refuses a sparse X for an estimator without the sparse input tag;
+    its validation of y lets a sparse y through, so it is refused here, naming it.
+    """
+    if scipy.sparse.issparse(value):
+        raise TypeError(
+            f"{name} is a sparse matrix, but skpbd's mixtures need dense data; pass "
+            f"{name}.toarray()."
+        )
+
+
+def _stopped(change: float, tol: float, first: bool) -> bool:
+    """The EM stopping rule on the change of the mean log-likelihood.
+
+    An exact EM step never lowers the likelihood, so a change of at most ``tol``
+    (a rise that small, no change, or a fall: rounding at the floating-point
+    floor, or the regularization of the M-step, which makes it no exact
+    maximization) ends the run: even ``tol=0`` stops once the bound no longer
+    rises. The first iteration of a warm start compares with the previous
+    fit's bound, possibly on other data, so there only ``|change| <= tol`` counts.
+    """
+    return (abs(change) if first else change) <= tol
 
 
 class ConditionalMixture(NamedTuple):
@@ -125,6 +250,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
     # --------------------------------------------------------------- fitting
     def _fit_data(self, X, y):
         """Validate the training data and return the joint matrix ``[X, y]``."""
+        _refuse_sparse(y, "y")
         out_names = None
         if y is not None and hasattr(y, "columns"):
             out_names = [str(c) for c in y.columns]
@@ -158,12 +284,22 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
                 "needs data. Use fewer components or more samples."
             )
         check_real(self.tol, "tol", low=0.0)
-        check_real(self.reg_covar, "reg_covar", low=0.0)
-        check_int(self.max_iter, "max_iter", low=1)
+        reg_covar = check_real(self.reg_covar, "reg_covar", low=0.0)
+        check_int(self.max_iter, "max_iter", low=0)
         check_int(self.n_init, "n_init", low=1)
-        check_int(self.verbose, "verbose", low=0)
+        if not isinstance(self.verbose, (bool, np.bool_)):
+            check_int(self.verbose, "verbose", low=0)
+        if not isinstance(self.warm_start, (bool, np.bool_)):
+            raise ValueError(
+                f"warm_start must be True or False; got {self.warm_start!r}."
+            )
         check_int(self.verbose_interval, "verbose_interval", low=1)
         check_choice(self.init_params, "init_params", INIT_METHODS)
+        if self.init_params == "random_from_data" and reg_covar == 0:
+            raise ValueError(
+                "init_params='random_from_data' starts every component at one sample, "
+                "with covariance reg_covar * I; it needs reg_covar > 0."
+            )
         check_int(self.init_column, "init_column", low=0, high=self._n_joint - 1)
         if self.weights_init is not None:
             self._checked_weights_init()
@@ -192,6 +328,11 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         elif self.init_params == "random":
             resp = rng.uniform(size=(n, k))
             return resp / resp.sum(axis=1, keepdims=True)
+        elif self.init_params == "random_from_data":
+            # One distinct sample per component, the others unassigned (as in
+            # scikit-learn): the M-step centres component k on its sample.
+            resp[rng.choice(n, size=k, replace=False), np.arange(k)] = 1.0
+            return resp
         else:
             M = self._init_matrix(Z)
             if self.init_params == "kmeans":
@@ -217,8 +358,60 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         if self.verbose >= level:
             print(message, flush=True)  # verbose-gated
 
+    def _em_bytes(self, n_samples: int, n_columns: int) -> int:
+        """Estimated peak bytes of EM on ``(n_samples, n_columns)`` data (hook).
+
+        The engine's own arrays: ``_RESP_ARRAYS`` float64 arrays of shape (N, K)
+        and two copies of the data. A model whose steps hold larger temporaries
+        adds them.
+        """
+        k = self.n_components
+        return 8 * n_samples * (_RESP_ARRAYS * k + 2 * n_columns)
+
+    def _run_em(self, data, lower_bound: float, init: int):
+        """EM from the current parameters until :func:`_stopped` or ``max_iter``.
+
+        ``lower_bound`` is the bound to compare the first iteration with (the
+        previous fit's on a warm start, else -inf). Returns the last bound, the
+        bounds of every iteration, and whether the run converged.
+        """
+        bounds: list[float] = []
+        converged = False
+        start = perf_counter()
+        first = np.isfinite(lower_bound)
+        for n_iter in range(1, self.max_iter + 1):
+            previous = lower_bound
+            log_norm, resp = self._e_step(data)
+            self._m_step(data, resp)
+            lower_bound = float(log_norm.mean())
+            bounds.append(lower_bound)
+            change = lower_bound - previous
+            if self.verbose >= 2 and n_iter % self.verbose_interval == 0:
+                print(  # verbose-gated
+                    f"  Iteration {n_iter}\t lower bound {lower_bound:.10g}\t "
+                    f"ll change {change:.3e}\t elapsed {perf_counter() - start:.3f}s",
+                    flush=True,
+                )
+            if _stopped(change, self.tol, first and n_iter == 1):
+                converged = True
+                break
+        self._verbose_print(
+            1,
+            f"Initialization {init} "
+            f"{'converged' if converged else 'did not converge'}: "
+            f"{len(bounds)} iterations, lower bound {lower_bound:.10g}, "
+            f"{perf_counter() - start:.3f}s",
+        )
+        return lower_bound, bounds, converged
+
     def fit(self, X, y=None):
         """Estimate the model parameters with the EM algorithm.
+
+        Each of ``n_init`` initializations runs EM until the mean log-likelihood
+        rises by at most ``tol`` or ``max_iter`` iterations have run; the one
+        with the highest final bound is kept. ``max_iter=0`` only initializes.
+        With ``warm_start=True`` a fitted model continues from its parameters
+        and its ``lower_bound_``, as ``sklearn.mixture.GaussianMixture`` does.
 
         Parameters
         ----------
@@ -235,7 +428,6 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         Z = self._fit_data(X, y)
         self._check_common_params(Z.shape[0])
         self._check_model_params(Z)
-        data = self._em_data(Z)
         resume = self.warm_start and hasattr(self, "converged_")
         if resume and self.means_.shape != self._means_shape():
             raise ValueError(
@@ -243,6 +435,13 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
                 f"{self.means_.shape}; n_components and the data width now ask for "
                 f"{self._means_shape()}. Set warm_start=False."
             )
+        check_memory(
+            self._em_bytes(*Z.shape),
+            f"EM with n_components={self.n_components} on {Z.shape[0]} samples of "
+            f"{Z.shape[1]} columns",
+            "Use fewer components or fewer samples.",
+        )
+        data = self._em_data(Z)
         n_init = 1 if resume else self.n_init
         # The 'time' split draws nothing: building a RandomState costs ~0.14 ms.
         rng = (
@@ -251,43 +450,27 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
             else check_random_state(self.random_state)
         )
 
-        best = (-np.inf, None, 0, False)
+        best = None
         for init in range(n_init):
             self._verbose_print(1, f"Initialization {init}")
             if not resume:
                 self._init_from_resp(data, self._initial_resp(Z, rng))
                 self._apply_user_init()
-            lower_bound, converged, n_iter = -np.inf, False, 0
-            start = perf_counter()
-            for n_iter in range(1, self.max_iter + 1):
-                previous = lower_bound
-                log_norm, resp = self._e_step(data)
-                self._m_step(data, resp)
-                lower_bound = float(log_norm.mean())
-                change = lower_bound - previous
-                if self.verbose and n_iter % self.verbose_interval == 0:
-                    detail = (
-                        f"\t time lapse {perf_counter() - start:.5f}s\t "
-                        f"ll change {change:.5f}"
-                        if self.verbose >= 2
-                        else ""
-                    )
-                    self._verbose_print(1, f"  Iteration {n_iter}{detail}")
-                if abs(change) < self.tol:
-                    converged = True
-                    break
-            self._verbose_print(
-                1,
-                f"Initialization {'converged' if converged else 'did not converge'}."
-                f" time lapse {perf_counter() - start:.5f}s\t lower bound "
-                f"{lower_bound:.5f}",
-            )
-            if best[1] is None or lower_bound > best[0]:
-                best = (lower_bound, self._get_state(), n_iter, converged)
+            if self.max_iter == 0:
+                # Initialization only, as in scikit-learn: no bound was computed,
+                # the last initialization is kept and nothing has converged.
+                best = (-np.inf, self._get_state(), [], False)
+                continue
+            previous = self.lower_bound_ if resume else -np.inf
+            lower_bound, bounds, converged = self._run_em(data, previous, init)
+            if best is None or lower_bound > best[0]:
+                best = (lower_bound, self._get_state(), bounds, converged)
 
-        self.lower_bound_, state, self.n_iter_, self.converged_ = best
+        self.lower_bound_, state, bounds, self.converged_ = best
+        self.lower_bounds_ = np.asarray(bounds, dtype=float)
+        self.n_iter_ = len(bounds)
         self._set_state(state)
-        if not self.converged_:
+        if not self.converged_ and self.max_iter > 0:
             warnings.warn(
                 "EM did not converge in the best initialization: increase max_iter "
                 "or tol, try another init_params, or check the data for degenerate "
@@ -331,15 +514,17 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
 
     # --------------------------------------------------------------- scoring
     def _joint_rows(self, X, y) -> np.ndarray:
-        """Validated ``[X, y]`` rows for scoring."""
+        """Validated ``[X, y]`` rows for scoring: ``y`` shaped as ``fit`` takes it."""
         y = check_array_finite(y, "y")
-        y2 = y.reshape(len(y), -1) if y.ndim else y.reshape(1, 1)
-        if y2.shape != (X.shape[0], self.n_outputs_):
+        n, d = X.shape[0], self.n_outputs_
+        allowed = [(n, d)] + ([(n,)] if d == 1 else [])
+        if y.shape not in allowed:
             raise ValueError(
-                f"y must have {X.shape[0]} rows (one per row of X) and "
-                f"{self.n_outputs_} output columns; got shape {y.shape}."
+                f"y must have {n} rows (one per row of X) and {d} output columns, "
+                f"shape {' or '.join(map(str, allowed))} as fit takes it; got shape "
+                f"{y.shape}."
             )
-        return np.hstack([X, y2])
+        return np.hstack([X, y.reshape(n, d)])
 
     def score_samples(self, X, y=None) -> np.ndarray:
         """Log-likelihood of each sample (eq. 2.0.2).
@@ -358,6 +543,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         """
         check_is_fitted(self)
         X = validate_data(self, X, reset=False, dtype=np.float64)
+        _refuse_sparse(y, "y")
         if not self.n_outputs_:
             Z = X
         elif y is None:
@@ -385,14 +571,36 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         """Bayesian information criterion ``-2 log L + p log N`` (lower is better).
 
         ``p`` is the model's own number of free parameters.
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+        y : array-like of shape (N,) or (N, n_outputs), default=None
+            As in :meth:`score_samples`.
+
+        Returns
+        -------
+        float
         """
-        n = np.shape(X)[0]
-        return -2.0 * self.score(X, y) * n + self._n_parameters() * np.log(n)
+        log_l = self.score_samples(X, y)
+        n = len(log_l)
+        return -2.0 * log_l.mean() * n + self._n_parameters() * np.log(n)
 
     def aic(self, X, y=None) -> float:
-        """Akaike information criterion ``-2 log L + 2 p`` (lower is better)."""
-        n = np.shape(X)[0]
-        return -2.0 * self.score(X, y) * n + 2.0 * self._n_parameters()
+        """Akaike information criterion ``-2 log L + 2 p`` (lower is better).
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+        y : array-like of shape (N,) or (N, n_outputs), default=None
+            As in :meth:`score_samples`.
+
+        Returns
+        -------
+        float
+        """
+        log_l = self.score_samples(X, y)
+        return -2.0 * log_l.mean() * len(log_l) + 2.0 * self._n_parameters()
 
     # ------------------------------------------------------------ generating
     def sample(self, n_samples: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -411,12 +619,22 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         """
         check_is_fitted(self)
         n_samples = check_int(n_samples, "n_samples", low=1)
+        d = self.means_.shape[1]
+        # The samples, the labels, and one component's rows being transformed.
+        check_memory(
+            8 * n_samples * (2 * d + 1),
+            f"sample(n_samples={n_samples}) of {d} columns",
+            "Draw fewer samples per call.",
+        )
         rng = check_random_state(self.random_state)
         counts = rng.multinomial(n_samples, self.weights_)
         labels = np.repeat(np.arange(self.n_components), counts)
         chol = _gauss.cholesky(self.covariances_)
-        noise = rng.standard_normal((n_samples, self.means_.shape[1]))
-        Z = self.means_[labels] + np.einsum("nij,nj->ni", chol[labels], noise)
+        Z = rng.standard_normal((n_samples, d))
+        stops = np.cumsum(counts)
+        for k in range(self.n_components):
+            rows = slice(stops[k] - counts[k], stops[k])
+            Z[rows] = Z[rows] @ chol[k].T + self.means_[k]
         return Z, labels
 
     # ------------------------------------------------------------ regression

@@ -14,7 +14,7 @@ from .._numeric import (
     exp_normalize_columns,
 )
 from .._validation import check_array_finite, check_choice, check_real
-from ._em import BaseMixture
+from ._em import BaseMixture, check_precisions
 
 COVARIANCE_TYPES = ("full", "diag", "tied", "spherical")
 
@@ -84,16 +84,20 @@ class GMM(BaseMixture):
         If set, the covariances' eigenvalues are raised to at least this value
         after each M-step (eq. 2.1.1).
     max_iter : int, default=100
-        Maximum number of EM iterations per initialization.
+        Maximum number of EM iterations per initialization; 0 only initializes
+        (as in ``GaussianMixture``).
     tol : float, default=1e-3
-        Stop when the mean log-likelihood changes by less than ``tol``.
+        Stop when the mean log-likelihood rises by at most ``tol`` (or falls);
+        ``tol=0`` stops once it no longer rises.
     n_init : int, default=1
         Number of initializations; the one with the highest log-likelihood is kept.
-    init_params : {'kmeans', 'k-means++', 'random', 'time'}, default='kmeans'
+    init_params : {'kmeans', 'k-means++', 'random', 'random_from_data', 'time'}, \
+default='kmeans'
         How the initial responsibilities are made. ``'time'`` splits the data into
         K groups of equal size along column ``init_column`` of ``[X, y]`` (PbDlib's
         time-based initialization; the natural choice for time-indexed
-        demonstrations).
+        demonstrations); ``'random_from_data'`` centres each component on one
+        distinct random sample, with covariance ``reg_covar * I``.
     init_column : int, default=0
         Column of ``[X, y]`` used by ``init_params='time'``.
     weights_init : array-like of shape (K,), default=None
@@ -103,9 +107,12 @@ class GMM(BaseMixture):
         ``covariance_type``: (K, D, D), (K, D), (D, D) or (K,)).
     random_state : int, RandomState instance or None, default=None
     warm_start : bool, default=False
-        Start from the previous fit's parameters (with one initialization).
-    verbose : int, default=0
-        1 prints the initializations and iterations, 2 adds timings.
+        Continue from the previous fit's parameters and lower bound (with one
+        initialization), as ``GaussianMixture`` does.
+    verbose : int or bool, default=0
+        1 (or True) prints when each initialization starts and ends (iterations,
+        final lower bound, convergence, time); 2 also prints the lower bound, its
+        change and the elapsed time every ``verbose_interval`` iterations.
     verbose_interval : int, default=10
         Iterations between two printed lines.
 
@@ -122,6 +129,8 @@ class GMM(BaseMixture):
     n_iter_ : int
     lower_bound_ : float
         Mean log-likelihood of the last E-step of the best initialization.
+    lower_bounds_ : ndarray of shape (n_iter_,)
+        Mean log-likelihood of every E-step of the best initialization.
     n_features_in_ : int
     feature_names_in_ : ndarray of shape (n_features_in_,)
         Only when X has feature names.
@@ -239,6 +248,7 @@ class GMM(BaseMixture):
         gmm._n_joint = d
         gmm._output_names = [f"y{j}" for j in range(gmm.n_outputs_)]
         gmm.converged_, gmm.n_iter_, gmm.lower_bound_ = True, 0, -np.inf
+        gmm.lower_bounds_ = np.empty(0)
         gmm._after_fit()
         return gmm
 
@@ -254,7 +264,7 @@ class GMM(BaseMixture):
         return _CenteredData(Z)
 
     def _full_precisions_init(self) -> np.ndarray:
-        """``precisions_init`` as full (K, D, D) matrices."""
+        """``precisions_init`` validated, as full symmetric (K, D, D) matrices."""
         k, d = self.n_components, self._n_joint
         shapes = {"full": (k, d, d), "diag": (k, d), "tied": (d, d), "spherical": (k,)}
         p = check_array_finite(
@@ -266,7 +276,7 @@ class GMM(BaseMixture):
             p = np.broadcast_to(p, (k, d, d))
         elif self.covariance_type == "spherical":
             p = p[:, None, None] * np.eye(d)
-        return np.array(p)
+        return check_precisions(p, "precisions_init", (k, d, d))
 
     def _apply_user_init(self):
         super()._apply_user_init()

@@ -68,7 +68,7 @@ from .._numeric import (
 )
 from .._validation import check_array_finite, check_real, fast_rows
 from ..frames import _check_and_invert
-from ._em import BaseMixture, ConditionalMixture
+from ._em import BaseMixture, ConditionalMixture, check_precisions
 from ._gmm import GMM
 
 
@@ -287,19 +287,35 @@ class TPGMM(BaseMixture):
         If set, the eigenvalues of every frame covariance are raised to at least
         this value after each M-step (eq. 2.1.1).
     max_iter : int, default=100
+        Maximum number of EM iterations per initialization; 0 only initializes.
     tol : float, default=1e-3
-        Stop when the mean log-likelihood changes by less than ``tol``.
+        Stop when the mean log-likelihood rises by at most ``tol`` (or falls).
     n_init : int, default=1
-    init_params : {'time', 'kmeans', 'k-means++', 'random'}, default='time'
+    init_params : {'time', 'kmeans', 'k-means++', 'random', 'random_from_data'}, \
+default='time'
         ``'time'`` splits the samples into K groups of equal size along column
         ``init_column`` of ``X``; ``'kmeans'`` clusters the inputs together with
-        the observations in every frame (the tensor seen as one matrix).
+        the observations in every frame (the tensor seen as one matrix);
+        ``'random_from_data'`` centres each component on one random sample.
     init_column : int, default=0
         Column of ``[X, y[:, 0]]`` used by ``init_params='time'``.
     weights_init : array-like of shape (K,), default=None
+    means_init : array-like of shape (K, P, Dj), default=None
+        Initial ``mu_i^(j)``, per component and frame, over the frame's joint
+        variable ``[x, y^(j)]`` (``Dj = n_features_in_ + D``: the local views
+        carry the inputs too), as ``means_``.
+    precisions_init : array-like of shape (K, P, Dj, Dj), default=None
+        Initial precision matrices (inverse covariances), per component and
+        frame, symmetric positive definite, as ``precisions_``. What is not given
+        comes from ``init_params``.
     random_state : int, RandomState instance or None, default=None
     warm_start : bool, default=False
-    verbose : int, default=0
+        Continue from the previous fit's parameters and lower bound (with one
+        initialization).
+    verbose : int or bool, default=0
+        1 (or True) prints when each initialization starts and ends (iterations,
+        final lower bound, convergence, time); 2 also prints the lower bound, its
+        change and the elapsed time every ``verbose_interval`` iterations.
     verbose_interval : int, default=10
 
     Attributes
@@ -319,6 +335,8 @@ class TPGMM(BaseMixture):
     converged_ : bool
     n_iter_ : int
     lower_bound_ : float
+    lower_bounds_ : ndarray of shape (n_iter_,)
+        Mean log-likelihood of every E-step of the best initialization.
     n_features_in_ : int
     feature_names_in_ : ndarray of shape (n_features_in_,)
         Only when X has feature names.
@@ -339,11 +357,6 @@ class TPGMM(BaseMixture):
     ((100, 2), (100, 2, 2))
     """
 
-    # The engine's user-initialization checks read these; TP means and
-    # precisions carry a frame axis that the engine's shape check does not know.
-    means_init = None
-    precisions_init = None
-
     def __init__(
         self,
         n_components=1,
@@ -356,6 +369,8 @@ class TPGMM(BaseMixture):
         init_params="time",
         init_column=0,
         weights_init=None,
+        means_init=None,
+        precisions_init=None,
         random_state=None,
         warm_start=False,
         verbose=0,
@@ -370,6 +385,8 @@ class TPGMM(BaseMixture):
         self.init_params = init_params
         self.init_column = init_column
         self.weights_init = weights_init
+        self.means_init = means_init
+        self.precisions_init = precisions_init
         self.random_state = random_state
         self.warm_start = warm_start
         self.verbose = verbose
@@ -456,10 +473,20 @@ class TPGMM(BaseMixture):
     def _check_model_params(self, Z):
         if self.eigenvalue_floor is not None:
             check_real(self.eigenvalue_floor, "eigenvalue_floor", low=0.0)
+        if self.precisions_init is not None:
+            self._checked_precisions_init()
 
     def _means_shape(self) -> tuple[int, ...]:
-        """One mean per component and frame: (K, P, Dj)."""
+        """One mean per component and frame over ``[x, y^(j)]``: (K, P, Dj)."""
         return (self.n_components, self.n_frames_, self._n_joint)
+
+    def _checked_precisions_init(self) -> np.ndarray:
+        """``precisions_init`` validated: (K, P, Dj, Dj), symmetric, positive
+        definite."""
+        dj = self._n_joint
+        return check_precisions(
+            self.precisions_init, "precisions_init", self._means_shape() + (dj,)
+        )
 
     def _m_step(self, data, resp):
         """M-step, eq. 6.0.2-6.0.4, then regularization (eq. 2.1.1-2.1.2)."""
@@ -493,9 +520,16 @@ class TPGMM(BaseMixture):
         self._set_covariances(cov)
 
     def _apply_user_init(self) -> None:
+        """Override the initial parameters with ``weights_init``, ``means_init``
+        (K, P, Dj) and ``precisions_init`` (K, P, Dj, Dj), per component and frame."""
         super()._apply_user_init()
         with np.errstate(divide="ignore"):  # weights_init may hold zeros
             self._log_weights_ = np.log(self.weights_)
+        if self.precisions_init is not None:
+            inv_factor = _gauss.inv_cholesky(
+                _gauss.cholesky(self._checked_precisions_init(), name="precisions_init")
+            )
+            self._set_covariances(np.swapaxes(inv_factor, -1, -2) @ inv_factor)
 
     def _set_covariances(self, cov):
         """``covariances_`` and the factors derived from them (one LAPACK call),
