@@ -1,4 +1,4 @@
-"""Matplotlib helpers: covariance ellipses, GMR flow tubes and stiffness ellipses.
+"""Matplotlib helpers: covariance ellipses, GMR flow tubes, stiffness, frames.
 
 matplotlib is an optional dependency (``pip install "skpbd[plot]"``); it is
 imported inside the drawing functions only, so ``import skpbd.plotting`` works
@@ -33,9 +33,11 @@ __all__ = [
     "plot_ellipses",
     "plot_flow_tube",
     "plot_flow_tube_2d",
+    "plot_frames",
     "plot_gaussians",
     "plot_mixture",
     "plot_stiffness",
+    "plot_stiffness_key",
 ]
 
 _INSTALL_HINT = 'skpbd.plotting needs matplotlib: pip install "skpbd[plot]"'
@@ -50,6 +52,7 @@ def _import_matplotlib() -> Any:
         import matplotlib.colors  # noqa: F401  (sub-modules used through `mpl.`)
         import matplotlib.patches  # noqa: F401
         import matplotlib.path  # noqa: F401
+        import matplotlib.text  # noqa: F401
     except ImportError as exc:
         raise ImportError(_INSTALL_HINT) from exc
     return matplotlib
@@ -632,3 +635,148 @@ def plot_stiffness(
     return _draw_ellipses(
         ax, c[:, idx], scale * eigval, eigvec, color, fill_alpha, kwargs
     )
+
+
+def plot_stiffness_key(
+    stiffness: float,
+    scale: float,
+    *,
+    ax: Axes | None = None,
+    loc: str = "lower right",
+    color: Any = None,
+    unit: str = "1/s$^2$",
+) -> Any:
+    """Draw the scale of :func:`plot_stiffness`: the circle of one stiffness value.
+
+    An isotropic stiffness ``k I`` drawn by :func:`plot_stiffness` with the same
+    ``scale`` is a circle of radius ``scale * k``. The key draws that circle in
+    data units, anchored in a corner of the axes with its value written next to
+    it, so the ellipses of a figure can be read as numbers.
+
+    Parameters
+    ----------
+    stiffness : float
+        ``k > 0``, the stiffness of the reference circle (e.g. a round number
+        near the stiffest ellipse drawn).
+    scale : float
+        The ``scale`` given to :func:`plot_stiffness`.
+    ax : matplotlib Axes, optional
+        Defaults to ``matplotlib.pyplot.gca()``.
+    loc : str, default="lower right"
+        Corner of the axes, as for a legend.
+    color : matplotlib color, default="C0"
+    unit : str, default="1/s$^2$"
+        Unit written after the value (a stiffness per unit mass, acceleration
+        per displacement, for the double integrator of report eq. 5.1.1).
+
+    Returns
+    -------
+    mpl_toolkits.axes_grid1.anchored_artists.AnchoredAuxTransformBox
+        The key; its circle is ``key.drawing_area.get_children()[0]``.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import matplotlib.pyplot as plt
+    >>> import numpy as np
+    >>> from skpbd.plotting import plot_stiffness, plot_stiffness_key
+    >>> fig, ax = plt.subplots()
+    >>> _ = plot_stiffness([[0.0, 0.0]], [np.diag([400.0, 100.0])], scale=1e-3, ax=ax)
+    >>> key = plot_stiffness_key(400.0, scale=1e-3, ax=ax)
+    >>> key.drawing_area.get_children()[0].width  # 2 * 1e-3 * 400
+    0.8
+    >>> plt.close(fig)
+    """
+    stiffness = _check_n_std(stiffness, "stiffness")
+    scale = _check_n_std(scale, "scale")
+    mpl = _import_matplotlib()
+    from mpl_toolkits.axes_grid1.anchored_artists import AnchoredAuxTransformBox
+
+    ax = _get_ax(ax)
+    color = "C0" if color is None else color
+    radius = scale * stiffness
+    key = AnchoredAuxTransformBox(ax.transData, loc=loc, frameon=True, pad=0.4)
+    key.drawing_area.add_artist(
+        mpl.patches.Ellipse(
+            (0.0, 0.0), 2.0 * radius, 2.0 * radius, fill=False, color=color, lw=1.0
+        )
+    )
+    key.drawing_area.add_artist(
+        mpl.text.Text(
+            1.3 * radius, 0.0, f"{stiffness:g} {unit}", va="center", fontsize=8
+        )
+    )
+    ax.add_artist(key)
+    return key
+
+
+def plot_frames(
+    frames: ArrayLike,
+    *,
+    ax: Axes | None = None,
+    scale: float = 0.3,
+    color: Any = "k",
+    marker: str = "o",
+    label: str | None = None,
+    **kwargs: Any,
+) -> list[Line2D]:
+    """Draw coordinate systems ``(A, b)`` (report Fig. 7) as their basis vectors.
+
+    Each frame ``H = [[A, b], [0, 1]]`` is drawn as its origin ``b`` (``marker``)
+    and the two columns of ``A`` scaled by ``scale``: the first axis solid, the
+    second dotted, so rotation, scaling and shear of ``A`` are visible.
+
+    Parameters
+    ----------
+    frames : array-like of shape (..., 3, 3)
+        Planar homogeneous frames (any number of leading axes).
+    ax : matplotlib Axes, optional
+        Defaults to ``matplotlib.pyplot.gca()``.
+    scale : float, default=0.3
+        Length of a unit basis vector in the plot.
+    color : matplotlib color, default="k"
+    marker : str, default="o"
+        Marker of the origin ``b``.
+    label : str, optional
+        Legend label, given to the first origin marker only.
+    **kwargs
+        Passed to every line (e.g. ``lw``, ``alpha``).
+
+    Returns
+    -------
+    list of matplotlib.lines.Line2D
+        Per frame: the origin marker, the first and the second axis.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import matplotlib.pyplot as plt
+    >>> from skpbd.frames import from_affine
+    >>> from skpbd.plotting import plot_frames
+    >>> fig, ax = plt.subplots()
+    >>> frame = from_affine([[1.0, 0.5], [0.0, 1.0]], [2.0, 1.0])
+    >>> origin, first, second = plot_frames(frame, ax=ax, scale=1.0)
+    >>> first.get_xydata().tolist()  # b to b + A[:, 0]
+    [[2.0, 1.0], [3.0, 1.0]]
+    >>> plt.close(fig)
+    """
+    h = _as_finite(frames, "frames")
+    if h.ndim < 2 or h.shape[-2:] != (3, 3):
+        raise ValueError(
+            f"frames must have shape (..., 3, 3) (planar homogeneous frames); got "
+            f"shape {h.shape}."
+        )
+    scale = _check_n_std(scale, "scale")
+    ax = _get_ax(ax)
+    style = {"color": color, "lw": 1.5, **kwargs}
+    lines = []
+    for i, frame in enumerate(h.reshape(-1, 3, 3)):
+        origin = frame[:2, 2]
+        name = label if i == 0 and label is not None else "_nolegend_"
+        lines += ax.plot(*origin, marker, ms=4, label=name, **style)
+        for k, dash in ((0, "-"), (1, ":")):
+            tip = origin + scale * frame[:2, k]
+            lines += ax.plot(*np.c_[origin, tip], dash, label="_nolegend_", **style)
+    return lines
