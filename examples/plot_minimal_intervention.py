@@ -157,11 +157,11 @@ def figure4(t_demo, demos, mean, cov, gains, dt):
             lw=1.2,
             label=f"(c) {name} horizon",
         )
-    ax.set_ylim(0, 1.7 * max(line.get_ydata().max() for line in ax.lines))
+    ax.set_ylim(0, 1.9 * max(line.get_ydata().max() for line in ax.lines))
     ax.set_xlabel("t")
     ax.set_ylabel("|acceleration|")
     ax.set_title("(b) acceleration along the GMR path and the LQR")
-    ax.legend(fontsize=7, loc="upper right", bbox_to_anchor=(1.0, 0.7))
+    ax.legend(fontsize=7, loc="upper right", bbox_to_anchor=(1.0, 0.62))
     ax.text(
         0.02,
         0.97,

@@ -10,6 +10,8 @@ situation (and with a plain GMM on global coordinates).
 from __future__ import annotations
 
 import argparse
+import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -36,6 +38,8 @@ class Reproduction(NamedTuple):
         GMR covariance.
     path : ndarray of shape (T, D)
         Simulated motion of the LQR-controlled double integrator.
+    stiffness : ndarray of shape (T, D, D)
+        Finite-horizon LQR stiffness along the reproduction.
     reference_error : float
         Mean distance of ``mean`` to the ground truth.
     error : float
@@ -45,8 +49,14 @@ class Reproduction(NamedTuple):
     mean: np.ndarray
     cov: np.ndarray
     path: np.ndarray
+    stiffness: np.ndarray
     reference_error: float
     error: float
+
+
+#: The candidate numbers of components: a grid wide enough to contain the BIC
+#: minimum of this data for the seeds tried (K near 30, see :func:`run`).
+COMPONENTS = (2, 4, 6, 8, 10, 12, 16, 20, 24, 28, 32, 36, 40, 48)
 
 
 def _reproduce(mean, cov, truth, dt) -> Reproduction:
@@ -59,6 +69,7 @@ def _reproduce(mean, cov, truth, dt) -> Reproduction:
         mean,
         cov,
         path,
+        kp,
         float(np.linalg.norm(mean - truth, axis=1).mean()),
         float(np.linalg.norm(path - truth, axis=1).mean()),
     )
@@ -67,17 +78,27 @@ def _reproduce(mean, cov, truth, dt) -> Reproduction:
 def run(
     n_demos: int = 12,
     n_steps: int = 200,
-    components: range = range(3, 9),
+    components: Sequence[int] = COMPONENTS,
     n_situations: int = 20,
     random_state: int = 0,
 ) -> Bunch:
     """Run the pipeline and return every intermediate result.
 
+    K is the BIC minimum over ``components``. On these demonstrations (12
+    DTW-aligned demonstrations of 200 samples each, white noise 0.005) the BIC
+    curve keeps falling until K is about 30: every sample counts as independent
+    evidence, so each extra component that follows the curved path a little
+    more closely gains more log-likelihood (it grows with N = 2,400) than BIC's
+    penalty costs (it grows with log N). The report does not choose K by BIC
+    (it lists BIC among other model-selection criteria, Fig. 2); the figure
+    shows next to the BIC curve the GMR reference error in the new situations,
+    which is what the choice is for.
+
     Parameters
     ----------
     n_demos : int, default=12
     n_steps : int, default=200
-    components : range, default=range(3, 9)
+    components : sequence of int, default=COMPONENTS
         Candidate numbers of components, chosen by BIC.
     n_situations : int, default=20
         New situations in which both models reproduce the task.
@@ -88,10 +109,14 @@ def run(
     Bunch
         ``data`` (the demonstrations), ``aligned`` (their DTW-aligned global
         paths, (n_demos, T, 2)), ``warp`` (mean distance of the DTW paths from the
-        diagonal, in samples), ``t`` (T,), ``components`` and ``bic``,
-        ``tpgmm``, ``gmm``, ``situations`` (n_situations, 2, 3, 3), ``truths``
-        (n_situations, T, 2), and the reproductions ``tp`` and ``plain``: lists
-        of :class:`Reproduction`, one per situation.
+        diagonal, in samples), ``n_samples`` (rows given to EM), ``t`` (T,),
+        ``components``, ``bic`` and
+        ``bic_inside`` (whether the minimum is inside the grid, not at an end),
+        ``reference_error_by_k`` (median GMR reference error over the new
+        situations, for each K), ``tpgmm``, ``gmm``, ``situations``
+        (n_situations, 2, 3, 3), ``truths`` (n_situations, T, 2), and the
+        reproductions ``tp`` and ``plain``: lists of :class:`Reproduction`, one
+        per situation.
     """
     data = make_tp_demonstrations(
         n_demos, n_steps, time_warp=0.5, random_state=random_state
@@ -110,113 +135,285 @@ def run(
     frames = np.repeat(data.situations, n_steps, axis=0)
     glob = unproject(local, frames)[:, 0]  # every view maps to the same point
 
+    components = [int(k) for k in components]
     models = [TPGMM(k, random_state=random_state).fit(X, local) for k in components]
     bic = [m.bic(X, local) for m in models]
-    tpgmm = models[int(np.argmin(bic))]
-    gmm = GMM(tpgmm.n_components, init_params="time", random_state=random_state)
+    best = int(np.argmin(bic))
+    tpgmm = models[best]
+    # The same K for the plain GMM; EM on the global paths of different
+    # situations needs more than the default 100 iterations for some seeds.
+    gmm = GMM(
+        tpgmm.n_components, init_params="time", max_iter=1000, random_state=random_state
+    )
     gmm.fit(X, glob)
 
     situations = data.task.sample_frames(n_situations, random_state=random_state + 1)
-    dt = float(t[1] - t[0])
-    plain_mean, plain_cov = gmm.predict(t[:, None], return_cov=True)
-    truths, tp, plain = [], [], []
-    for new in situations:
-        truth = data.task.trajectory(t, new)
-        truths.append(truth)
-        tp.append(
-            _reproduce(*tpgmm.predict(t[:, None], new, return_cov=True), truth, dt)
+    truths = np.stack([data.task.trajectory(t, new) for new in situations])
+    query = t[:, None]
+    reference_error_by_k = [
+        float(
+            np.median(
+                [
+                    np.linalg.norm(m.predict(query, new) - truth, axis=1).mean()
+                    for new, truth in zip(situations, truths, strict=True)
+                ]
+            )
         )
+        for m in models
+    ]
+    dt = float(t[1] - t[0])
+    plain_mean, plain_cov = gmm.predict(query, return_cov=True)
+    tp, plain = [], []
+    for new, truth in zip(situations, truths, strict=True):
+        tp.append(_reproduce(*tpgmm.predict(query, new, return_cov=True), truth, dt))
         plain.append(_reproduce(plain_mean, plain_cov, truth, dt))
     return Bunch(
         data=data,
         aligned=glob.reshape(n_demos, n_steps, 2),
+        n_samples=len(X),
         warp=warp,
         t=t,
-        components=list(components),
+        components=components,
         bic=bic,
+        bic_inside=0 < best < len(components) - 1,
+        reference_error_by_k=reference_error_by_k,
         tpgmm=tpgmm,
         gmm=gmm,
         situations=situations,
-        truths=np.stack(truths),
+        truths=truths,
         tp=tp,
         plain=plain,
     )
 
 
-def _draw_frames(ax, frames, color, scale=0.3):
-    for frame in frames:
-        origin = frame[:2, 2]
-        for k, style in ((0, "-"), (1, ":")):
-            tip = origin + scale * frame[:2, k]
-            ax.plot(*np.c_[origin, tip], style, color=color, lw=1.5)
+FRAME_STYLE = {"start": ("C0", "o"), "goal": ("C3", "s")}
+_PLOT_HINT = (
+    "python -m skpbd draws its figure with matplotlib, which is not installed.\n"
+    'Install the plot extra:  pip install "skpbd[plot]"\n'
+    "or run without the figure:  python -m skpbd --no-plot"
+)
+
+
+def _frames(ax, situations, plot_frames, label=True, **kwargs):
+    """Start and goal frames of one or more situations, with a legend entry."""
+    pairs = np.reshape(situations, (-1, N_FRAMES, 3, 3))
+    for j, name in enumerate(FRAME_STYLE):
+        color, marker = FRAME_STYLE[name]
+        plot_frames(
+            pairs[:, j],
+            ax=ax,
+            color=color,
+            marker=marker,
+            label=f"{name} object frame" if label else None,
+            **kwargs,
+        )
+
+
+def _symmetric(kp):
+    """The symmetric part (the discrete finite-horizon gains are ~1 % off)."""
+    return 0.5 * (kp + np.swapaxes(kp, -1, -2))
+
+
+def _stiffness_scale(stiffness, length=0.12):
+    """A round key value (the median stiffest direction), its drawing scale.
+
+    The stiffness spans more than an order of magnitude along a reproduction
+    (stiff at both ends, compliant in between); a key at the median keeps the
+    compliant middle visible.
+    """
+    key = float(f"{np.median(np.linalg.eigvalsh(_symmetric(stiffness))[..., -1]):.0e}")
+    return key, length / key
 
 
 def save_figure(result: Bunch, path: Path) -> None:
-    """Report Fig. 6-8 style: demonstrations, model, new situation, control."""
+    """Demonstrations and frames, the model, BIC over K, new situations, control.
+
+    Top row: (a) the demonstrations with their frames, (b) the TP-GMM in each
+    frame, (c) BIC over K with the chosen K and the GMR reference error of each
+    K, (d) the reproduction error of both models in every new situation (the
+    numbers the printed medians summarize). Bottom row: (e-g) three new
+    situations (the best, the median and the worst for TP-GMM), with the
+    finite-horizon stiffness along the TP-GMM reproduction, (h) that stiffness
+    over time.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .plotting import plot_ellipses, plot_gaussians
+    from .plotting import (
+        plot_frames,
+        plot_gaussians,
+        plot_stiffness,
+        plot_stiffness_key,
+    )
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
-    ax = axes[0]
+    fig, axes = plt.subplots(2, 4, figsize=(21, 10))
+    tpgmm = result.tpgmm
+    k_best = tpgmm.n_components
+
+    ax = axes[0, 0]
     for n, demo in enumerate(result.data.demos):
-        color = f"C{n % 10}"
-        ax.plot(demo[:, 0], demo[:, 1], color=color, lw=1)
-        _draw_frames(ax, result.data.situations[n], color)
+        ax.plot(*demo.T, color=f"C{n % 10}", lw=0.8, alpha=0.8)
+    _frames(ax, result.data.situations, plot_frames)
+    ax.plot([], [], "k-", label="frame axis $A e_1$")
+    ax.plot([], [], "k:", label="frame axis $A e_2$")
+    ax.legend(loc="upper left", fontsize=7)
     ax.set(
-        title="demonstrations, their frames",
+        title=f"(a) {len(result.data.demos)} demonstrations, each in its situation",
         xlabel="$y_1$",
         ylabel="$y_2$",
     )
 
-    ax = axes[1]
-    tpgmm = result.tpgmm
-    for j, name in enumerate(("start frame", "goal frame")):
+    ax = axes[0, 1]
+    for j, name in enumerate(FRAME_STYLE):
+        color = FRAME_STYLE[name][0]
         plot_gaussians(
             tpgmm.means_[:, j, 1:],
             tpgmm.covariances_[:, j, 1:, 1:],
             n_std=1.0,
             ax=ax,
-            color=f"C{j}",
+            color=color,
+            fill_alpha=0.1,
         )
-        ax.plot([], [], color=f"C{j}", label=name)
-    ax.plot(0, 0, "k+", ms=12)
-    ax.legend(loc="best", fontsize=8)
+        ax.plot([], [], color=color, label=f"in the {name} frame")
+    ax.plot(0, 0, "k+", ms=12, label="frame origin")
+    ax.legend(loc="upper left", fontsize=7)
     ax.set(
-        title=f"TP-GMM, K={tpgmm.n_components}, in each frame",
+        title=f"(b) TP-GMM, K={k_best}, 1 std, local coordinates",
         xlabel="local $y_1$",
         ylabel="local $y_2$",
     )
 
-    ax = axes[2]
-    # The situation of median TP-GMM error, so that the picture is typical.
-    errors = [rep.error for rep in result.tp]
-    k = int(np.argsort(errors)[len(errors) // 2])
-    tp, plain = result.tp[k], result.plain[k]
-    step = max(1, len(result.t) // 25)
-    plot_ellipses(
-        tp.mean[::step], tp.cov[::step], n_std=1.0, ax=ax, color="C0", fill_alpha=0.1
+    ax = axes[0, 2]
+    ks, bic = np.array(result.components), np.array(result.bic)
+    ax.plot(ks, bic, "o-", color="C0", ms=4, label="BIC")
+    ax.plot(k_best, bic[ks == k_best], "*", color="C3", ms=16, label=f"K={k_best}")
+    ax.set(title="(c) K by BIC (minimum starred)", xlabel="K", ylabel="BIC")
+    twin = ax.twinx()
+    twin.plot(
+        ks, result.reference_error_by_k, "s--", color="C2", ms=3, label="GMR error"
     )
-    ax.plot(*result.truths[k].T, "k", lw=2, label="ground truth")
-    ax.plot(*tp.path.T, "C0", lw=1.5, label=f"TP-GMM + LQR (err {tp.error:.3f})")
-    ax.plot(
-        *plain.path.T, "C3--", lw=1.2, label=f"plain GMM + LQR (err {plain.error:.3f})"
+    twin.set_ylabel("median GMR reference error, new situations", color="C2")
+    note = (
+        f"BIC minimum at K={k_best}, inside the grid"
+        if result.bic_inside
+        else f"BIC still falling at K={k_best}, the END of the grid"
     )
-    _draw_frames(ax, result.situations[k], "0.5")
-    ax.legend(loc="best", fontsize=8)
+    i_err = int(np.argmin(result.reference_error_by_k))
+    note += (
+        f"\nsmallest GMR error at K={ks[i_err]}"
+        f" ({result.reference_error_by_k[i_err]:.3f}; at K={k_best}:"
+        f" {result.reference_error_by_k[int(np.flatnonzero(ks == k_best)[0])]:.3f})"
+        f"\nBIC counts {result.n_samples:,} dense, correlated samples as"
+        "\nindependent: extra components keep paying off"
+    )
+    ax.text(
+        0.97,
+        0.6,
+        note,
+        transform=ax.transAxes,
+        ha="right",
+        fontsize=7,
+        bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.9},
+    )
+    lines = ax.get_lines() + twin.get_lines()
+    ax.legend(lines, [line.get_label() for line in lines], fontsize=7)
+
+    ax = axes[0, 3]
+    err = {
+        "TP-GMM": np.array([r.error for r in result.tp]),
+        "plain GMM": np.array([r.error for r in result.plain]),
+    }
+    n = len(result.tp)
+    for i in range(n):
+        ax.plot([0, 1], [err["TP-GMM"][i], err["plain GMM"][i]], color="0.8", lw=0.8)
+    for x, vals in enumerate(err.values()):
+        color = "C0" if x == 0 else "C3"
+        ax.plot(np.full(n, x), vals, "o", color=color, ms=4)
+        med = float(np.median(vals))
+        ax.plot([x - 0.2, x + 0.2], [med, med], color=color, lw=2.5)
+        ax.text(x + 0.22, med, f"median {med:.3f}", va="center", fontsize=8)
+    wins = int((err["TP-GMM"] < err["plain GMM"]).sum())
+    ax.text(
+        0.5,
+        0.03,
+        f"TP-GMM better in {wins} of {n}",
+        transform=ax.transAxes,
+        ha="center",
+        va="bottom",
+        fontsize=8,
+    )
     ax.set(
-        title="new situation: GMR (1 std), reproduction",
-        xlabel="$y_1$",
-        ylabel="$y_2$",
+        xticks=[0, 1],
+        xticklabels=list(err),
+        xlim=(-0.5, 1.8),
+        ylim=(0, None),
+        ylabel="mean distance to the ground truth",
+        title=f"(d) reproduction error, {n} new situations",
     )
-    for ax in axes:
+
+    order = np.argsort(err["TP-GMM"])
+    shown = {"best": order[0], "median": order[n // 2], "worst": order[-1]}
+    key, scale = _stiffness_scale(
+        np.stack([result.tp[i].stiffness for i in shown.values()])
+    )
+    step = max(1, len(result.t) // 20)
+    for ax, (which, i) in zip(axes[1, :3], shown.items(), strict=True):
+        tp, plain = result.tp[i], result.plain[i]
+        ax.plot(*result.truths[i].T, "k", lw=2.5, label="ground truth")
+        ax.plot(*tp.path.T, "C0", lw=1.5, label=f"TP-GMM + LQR, error {tp.error:.3f}")
+        ax.plot(
+            *plain.path.T,
+            "C3--",
+            lw=1.2,
+            label=f"plain GMM + LQR, error {plain.error:.3f}",
+        )
+        kp = _symmetric(tp.stiffness)
+        # Ellipses up to 5x the key; the stiff ends are drawn in panel (h).
+        drawn = np.arange(0, len(kp), step)
+        drawn = drawn[np.linalg.eigvalsh(kp[drawn])[:, -1] <= 5 * key]
+        plot_stiffness(
+            tp.path[drawn],
+            kp[drawn],
+            scale=scale,
+            ax=ax,
+            color="C1",
+            label=f"TP-GMM stiffness (where < {5 * key:g})",
+        )
+        plot_stiffness_key(key, scale, ax=ax, loc="lower right", color="C1")
+        _frames(ax, result.situations[i], plot_frames, label=False)
+        ax.legend(loc="upper left", fontsize=7)
+        ax.set(
+            title=f"({'efg'[list(shown).index(which)]}) new situation {i}: "
+            f"{which} of {n} for TP-GMM",
+            xlabel="$y_1$",
+            ylabel="$y_2$",
+        )
+
+    ax = axes[1, 3]
+    for (which, i), style in zip(shown.items(), ("-", "--", ":"), strict=True):
+        kp = result.tp[i].stiffness
+        eig = np.linalg.eigvalsh(_symmetric(kp))
+        ax.plot(
+            result.t, eig[:, -1], "C1" + style, label=f"situation {i} ({which}): max"
+        )
+        ax.plot(result.t, eig[:, 0], "C4" + style, label=f"situation {i}: min")
+    ax.set(
+        title="(h) TP-GMM stiffness along the reproduction",
+        xlabel="t",
+        ylabel="stiffness (1/s$^2$)",
+    )
+    ax.legend(fontsize=7)
+    for ax in (axes[0, 0], axes[0, 1], *axes[1, :3]):
         ax.set_aspect("equal", adjustable="datalim")
+    fig.suptitle(
+        "python -m skpbd: TP-GMM (report §6-7) against a plain GMM on global"
+        " coordinates, finite-horizon minimal-intervention LQR"
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
@@ -226,17 +423,28 @@ def main(argv: list[str] | None = None) -> int:
     Parameters
     ----------
     argv : list of str, default=None
-        ``--out FILE`` (figure path), ``--seed N``; default: ``sys.argv``.
+        ``--out FILE`` (figure path), ``--seed N``, ``--no-plot``; default:
+        ``sys.argv``.
 
     Returns
     -------
     int
-        Exit status (0 on success).
+        Exit status: 0 on success, 1 when matplotlib is missing for the figure
+        (checked before any work).
     """
     parser = argparse.ArgumentParser(prog="python -m skpbd", description=__doc__)
     parser.add_argument("--out", default="skpbd-tp-demo.png", help="figure path")
     parser.add_argument("--seed", type=int, default=0, help="random seed")
+    parser.add_argument(
+        "--no-plot", action="store_true", help="print the results, save no figure"
+    )
     args = parser.parse_args(argv)
+    if not args.no_plot:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            print(_PLOT_HINT, file=sys.stderr)
+            return 1
     result = run(random_state=args.seed)
     data = result.data
     print(
@@ -250,8 +458,14 @@ def main(argv: list[str] | None = None) -> int:
             f"{k}: {b:.0f}" for k, b in zip(result.components, result.bic, strict=True)
         )
     )
+    where = (
+        "the minimum, inside the grid"
+        if result.bic_inside
+        else "at an END of the grid: the minimum is outside it"
+    )
     print(
-        f"TPGMM: K = {result.tpgmm.n_components}, {result.tpgmm.n_iter_} EM iterations"
+        f"TPGMM: K = {result.tpgmm.n_components} ({where}), "
+        f"{result.tpgmm.n_iter_} EM iterations"
     )
     n = len(result.situations)
     print(
@@ -266,6 +480,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"  {name:<9} {label:<13} {np.median(vals):.4f} "
                 f"[{vals.min():.4f}-{vals.max():.4f}]"
             )
-    save_figure(result, Path(args.out))
-    print(f"figure saved to {args.out}")
+    if not args.no_plot:
+        save_figure(result, Path(args.out))
+        print(f"figure saved to {args.out}")
     return 0
