@@ -301,6 +301,37 @@ def test_stiffness_ellipse_is_the_image_of_the_unit_circle():
         assert_allclose(np.linalg.norm(u, axis=0), 1.0, rtol=1e-10)
 
 
+def test_stiffness_key_circle_is_what_plot_stiffness_draws_for_k_times_identity():
+    ax = _axes()
+    k, scale = 350.0, 2e-3
+    (patch,) = plotting.plot_stiffness([1.0, 2.0], k * np.eye(2), scale=scale, ax=ax)
+    key = plotting.plot_stiffness_key(k, scale, ax=ax, loc="upper left")
+    circle, text = key.drawing_area.get_children()
+    # Same data-unit size as the isotropic stiffness ellipse (2 * scale * k).
+    assert circle.width == pytest.approx(patch.width, rel=1e-12)
+    assert circle.height == pytest.approx(2 * scale * k, rel=1e-12)
+    assert text.get_text().startswith("350 ")
+    assert key in ax.artists
+
+
+def test_frames_are_drawn_as_origin_and_scaled_basis_vectors():
+    ax = _axes()
+    a = np.array([[[1.0, 0.5], [0.0, 2.0]], [[0.0, -1.0], [1.0, 0.0]]])
+    b = np.array([[2.0, 1.0], [-1.0, 3.0]])
+    frames = np.zeros((2, 3, 3))
+    frames[:, :2, :2], frames[:, :2, 2], frames[:, 2, 2] = a, b, 1.0
+    lines = plotting.plot_frames(frames, ax=ax, scale=0.5, label="frames")
+    assert len(lines) == 6
+    for n in range(2):
+        origin, first, second = lines[3 * n : 3 * n + 3]
+        assert_allclose(origin.get_xydata(), b[n][None], rtol=1e-15)
+        assert_allclose(first.get_xydata(), [b[n], b[n] + 0.5 * a[n][:, 0]])
+        assert_allclose(second.get_xydata(), [b[n], b[n] + 0.5 * a[n][:, 1]])
+        assert first.get_linestyle() == "-" and second.get_linestyle() == ":"
+    labels = [line.get_label() for line in lines]
+    assert labels.count("frames") == 1
+
+
 # ---------------------------------------------------------------- bad input
 
 
@@ -395,6 +426,10 @@ def test_stiffness_ellipse_is_the_image_of_the_unit_circle():
             lambda ax: plotting.ellipse_points([0, 0], [[np.inf, 0.0], [0.0, 1.0]]),
             "finite",
         ),
+        (lambda ax: plotting.plot_stiffness_key(0.0, 1.0, ax=ax), "stiffness"),
+        (lambda ax: plotting.plot_stiffness_key(10.0, np.nan, ax=ax), "scale"),
+        (lambda ax: plotting.plot_frames(np.eye(4), ax=ax), r"\(\.\.\., 3, 3\)"),
+        (lambda ax: plotting.plot_frames(np.full((3, 3), np.nan), ax=ax), "frames"),
     ],
 )
 def test_bad_input_raises_value_error_naming_the_problem(call, match):
@@ -431,6 +466,8 @@ def test_missing_matplotlib_raises_import_error_with_install_hint(monkeypatch):
         lambda: plotting.plot_flow_tube([0.0], means[:, :1], cov[:, :1, :1]),
         lambda: plotting.plot_flow_tube_2d(means, cov),
         lambda: plotting.plot_stiffness(means, cov),
+        lambda: plotting.plot_stiffness_key(1.0, 1.0),
+        lambda: plotting.plot_frames(np.eye(3)),
     ]
     for call in calls:
         with pytest.raises(ImportError, match=r'pip install "skpbd\[plot\]"'):
