@@ -1,4 +1,6 @@
-"""GMM and GMR on time-indexed demonstrations (report Fig. 1 and Fig. 2).
+"""
+GMM and GMR on time-indexed demonstrations (report Fig. 1 and 2)
+================================================================
 
 Five demonstrations of a 2-D movement ``x(t)`` that agree at the start, half-way
 and at the end and spread in between. Their joint density ``P(t, x1, x2)`` is
@@ -8,7 +10,14 @@ time, drawn as a "flow tube" that narrows where the demonstrations agree.
 
 Figure 1 follows EM from a random initialization, iteration by iteration; figure 2
 shows the fitted model over the data in (t, x1), (t, x2) and (x1, x2), and the
-GMR tubes below it.
+GMR tubes below it. Figure 2's K is the BIC minimum over K = 2..12 (it prints
+the curve's minimum and how far the GMR mean leaves the demonstrations). With
+too few components (K = 5, the earlier version of this figure) the GMR mean rose
+above all five demonstrations near t = 0.42 (by 0.016) and at t = 0 (by 0.046):
+each component contributes its linear regression, and a component that spans a
+curved stretch extrapolates its line beyond the data, here the broad component
+of the rising phase until the narrow via-point component at t = 0.5 takes over.
+The BIC choice, K = 9, keeps the mean within 0.008 of the demonstrations.
 
 Run ``python examples/plot_gmm_gmr.py [--out DIR]``; the PNGs go to DIR
 (default ``examples/output/``).
@@ -28,7 +37,8 @@ from skpbd.datasets import make_demonstrations
 from skpbd.mixture import GMM
 from skpbd.plotting import plot_flow_tube, plot_flow_tube_2d, plot_mixture
 
-N_COMPONENTS = 5
+N_COMPONENTS = 5  # Figure 1 (EM from a random start)
+COMPONENTS = range(2, 13)  # Figure 2: K by BIC over this grid
 N_STD = 2.0  # ellipses and tubes at two standard deviations
 LABELS = ("t", "$x_1$", "$x_2$")
 DEMO_STYLE = {"color": "0.6", "linewidth": 0.8}
@@ -66,10 +76,27 @@ def em_iterations(t, y, demos, t_demo):
     return fig, gmm
 
 
+def outside(gmm, t_demo, demos):
+    """Largest distance of the GMR mean outside the demonstrations' envelope."""
+    mean = gmm.predict(t_demo[:, None])
+    stack = np.stack(demos)
+    gap = np.maximum(mean - stack.max(axis=0), stack.min(axis=0) - mean)
+    i, j = np.unravel_index(np.argmax(gap), gap.shape)
+    return max(gap[i, j], 0.0), t_demo[i]
+
+
 def gmm_and_gmr(t, y, demos, t_demo):
     """Figure 2: GMM over the data (top) and the GMR flow tubes (bottom)."""
-    gmm = GMM(n_components=N_COMPONENTS, init_params="time", random_state=0)
-    gmm.fit(t[:, None], y)
+    models = {
+        k: GMM(n_components=k, init_params="time", random_state=0).fit(t[:, None], y)
+        for k in COMPONENTS
+    }
+    bic = {k: m.bic(t[:, None], y) for k, m in models.items()}
+    k_best = min(bic, key=bic.get)
+    inside = COMPONENTS[0] < k_best < COMPONENTS[-1]
+    gmm = models[k_best]
+    gap, t_gap = outside(gmm, t_demo, demos)
+    gap_k5, t_k5 = outside(models[N_COMPONENTS], t_demo, demos)
     t_query = np.linspace(t.min(), t.max(), 200)
     mean, cov = gmm.predict(t_query[:, None], return_cov=True)
 
@@ -77,7 +104,7 @@ def gmm_and_gmr(t, y, demos, t_demo):
     for ax, dims in zip(axes[0], [(0, 1), (0, 2), (1, 2)], strict=True):
         _plot_demos(ax, t_demo, demos, dims)
         plot_mixture(gmm, dims=dims, n_std=N_STD, ax=ax, color="C3")
-        ax.set_title(f"GMM, K={N_COMPONENTS}: ({LABELS[dims[0]]}, {LABELS[dims[1]]})")
+        ax.set_title(f"GMM, K={k_best}: ({LABELS[dims[0]]}, {LABELS[dims[1]]})")
     for j, ax in enumerate(axes[1, :2]):
         _plot_demos(ax, t_demo, demos, (0, j + 1))
         plot_flow_tube(t_query, mean, cov, dim=j, n_std=N_STD, ax=ax, color="C0")
@@ -86,15 +113,19 @@ def gmm_and_gmr(t, y, demos, t_demo):
     _plot_demos(ax, t_demo, demos, (1, 2))
     plot_flow_tube_2d(mean, cov, n_std=N_STD, ax=ax, color="C0")
     ax.set_title(f"GMR in ($x_1$, $x_2$): union of {N_STD:g}-std ellipses")
+    where = "minimum inside" if inside else "at an END of"
     fig.suptitle(
-        "GMM encoding of P(t, x) and GMR retrieval of P(x | t) (report Fig. 2)"
+        "GMM encoding of P(t, x) and GMR retrieval of P(x | t) (report Fig. 2)\n"
+        f"K={k_best} by BIC ({where} the grid K={COMPONENTS[0]}..{COMPONENTS[-1]}); "
+        f"GMR mean outside all demonstrations by at most {gap:.3f} (t={t_gap:.2f}); "
+        f"with K={N_COMPONENTS}: {gap_k5:.3f} (t={t_k5:.2f})"
     )
     fig.tight_layout()
-    return fig, gmm, t_query, mean, cov
+    return fig, gmm, t_query, mean, cov, (bic, gap, gap_k5)
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument(
         "--out",
         type=Path,
@@ -109,7 +140,12 @@ def main(argv=None):
     print(f"data: {len(demos)} demonstrations x {len(t_demo)} steps, y {y.shape}")
 
     fig1, _ = em_iterations(t, y, demos, t_demo)
-    fig2, gmm, t_query, mean, cov = gmm_and_gmr(t, y, demos, t_demo)
+    fig2, gmm, t_query, mean, cov, (bic, gap, gap_k5) = gmm_and_gmr(t, y, demos, t_demo)
+    print("BIC by K: " + ", ".join(f"{k}: {b:.0f}" for k, b in bic.items()))
+    print(
+        f"GMR mean outside the demonstrations by at most {gap:.3f} "
+        f"(K={N_COMPONENTS}: {gap_k5:.3f})"
+    )
 
     print(
         f"GMM: K={gmm.n_components}, init 'time', {gmm.n_iter_} EM iterations, "
