@@ -1,4 +1,6 @@
-"""Task-parameterized GMM: demonstrations in several situations (report Fig. 6-8).
+"""
+Task-parameterized GMM in several situations (report Fig. 6-8)
+==============================================================
 
 A 2-D movement goes from a start object to a goal object; both objects have random
 poses, including scaling and shear (their frames ``A`` are not rotations). The
@@ -31,23 +33,20 @@ from skpbd.control import LQRImpedance, simulate
 from skpbd.datasets import TPTask, make_tp_demonstrations
 from skpbd.frames import from_affine, project
 from skpbd.mixture import GMM, TPGMM
-from skpbd.plotting import plot_ellipses, plot_gaussians
+from skpbd.plotting import (
+    plot_ellipses,
+    plot_frames,
+    plot_gaussians,
+    plot_stiffness_key,
+)
 
 N_COMPONENTS = 6
 N_STEPS = 100
 
 
-def draw_frames(ax, frames, color="k", scale=0.35):
-    """Each frame as its two basis vectors: first solid, second dotted."""
-    for frame in np.reshape(frames, (-1, 3, 3)):
-        origin = frame[:2, 2]
-        for k, style in ((0, "-"), (1, ":")):
-            ax.plot(
-                *np.c_[origin, origin + scale * frame[:2, k]],
-                style,
-                color=color,
-                lw=1.8,
-            )
+def draw_frames(ax, frames, color="k", scale=0.35, label=None):
+    """Each frame as its origin and two basis vectors: first solid, second dotted."""
+    plot_frames(frames, ax=ax, color=color, scale=scale, label=label, lw=1.8)
 
 
 def figure_6(data_same, data_diff):
@@ -128,7 +127,7 @@ def figure_8(tpgmm, gmm, task, t):
             means, covs, dims=(1, 2), n_std=1.0, ax=ax, color=color, fill_alpha=0.15
         )
         ax.plot([], [], color=color, label=f"frame {j + 1} Gaussians, mapped")
-    draw_frames(ax, new)
+    draw_frames(ax, new, label="frames: origin b, axes A (1st solid, 2nd dotted)")
     ax.legend(loc="lower right", fontsize=8)
     ax.set(
         title="each frame's view in the new situation", xlabel="$y_1$", ylabel="$y_2$"
@@ -156,12 +155,26 @@ def figure_8(tpgmm, gmm, task, t):
     ax.set(title="product of the frames (green) and GMR (1 std)", xlabel="$y_1$")
 
     ax = axes[2]
-    # The finite-horizon gain is not symmetric; its symmetric part is drawn,
-    # scaled so that the stiffest direction spans 0.2.
+    # The finite-horizon gain is not symmetric; its symmetric part is drawn with
+    # half-axes scale * sqrt(eigenvalue) (the stiffness spans 50x), the key
+    # circle at a round value near the stiffest direction.
     sym = 0.5 * (stiffness + np.swapaxes(stiffness, 1, 2))
-    scale = 0.2 / np.sqrt(np.linalg.eigvalsh(sym).max())
+    eig = np.linalg.eigvalsh(sym)
+    key = float(f"{eig.max():.0e}")
+    scale = 0.2 / np.sqrt(key)
     plot_ellipses(
         mean[::step], sym[::step] * scale**2, ax=ax, color="C4", fill_alpha=0.1
+    )
+    plot_stiffness_key(key, scale, ax=ax, loc="upper left", color="C4", sqrt=True)
+    ax.text(
+        0.98,
+        0.98,
+        f"stiffness {eig.min():.0f} .. {eig.max():.0f} 1/s$^2$\n"
+        "(ellipse half-axes ~ sqrt)",
+        transform=ax.transAxes,
+        ha="right",
+        va="top",
+        fontsize=8,
     )
     ax.plot(*truth.T, "k", lw=1.5, label="ground truth")
     ax.plot(*path.T, "C0", lw=1.5, label=f"TP-GMM + LQR, error {err:.3f}")
@@ -179,7 +192,7 @@ def figure_8(tpgmm, gmm, task, t):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument(
         "--out",
         type=Path,

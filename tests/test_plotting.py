@@ -312,6 +312,12 @@ def test_stiffness_key_circle_is_what_plot_stiffness_draws_for_k_times_identity(
     assert circle.height == pytest.approx(2 * scale * k, rel=1e-12)
     assert text.get_text().startswith("350 ")
     assert key in ax.artists
+    # sqrt=True: the convention of plot_ellipses(centers, scale**2 * K).
+    (root,) = plotting.plot_ellipses([0.0, 0.0], scale**2 * k * np.eye(2), ax=ax)
+    key = plotting.plot_stiffness_key(k, scale, ax=ax, sqrt=True)
+    assert key.drawing_area.get_children()[0].width == pytest.approx(
+        root.width, rel=1e-12
+    )
 
 
 def test_frames_are_drawn_as_origin_and_scaled_basis_vectors():

@@ -645,13 +645,17 @@ def plot_stiffness_key(
     loc: str = "lower right",
     color: Any = None,
     unit: str = "1/s$^2$",
+    sqrt: bool = False,
 ) -> Any:
     """Draw the scale of :func:`plot_stiffness`: the circle of one stiffness value.
 
     An isotropic stiffness ``k I`` drawn by :func:`plot_stiffness` with the same
     ``scale`` is a circle of radius ``scale * k``. The key draws that circle in
     data units, anchored in a corner of the axes with its value written next to
-    it, so the ellipses of a figure can be read as numbers.
+    it, so the ellipses of a figure can be read as numbers. With ``sqrt=True``
+    the radius is ``scale * sqrt(k)``, the convention of
+    ``plot_ellipses(centers, scale**2 * K)`` (half-axes ``scale * sqrt(eig)``),
+    which keeps stiffnesses that span orders of magnitude readable.
 
     Parameters
     ----------
@@ -668,6 +672,8 @@ def plot_stiffness_key(
     unit : str, default="1/s$^2$"
         Unit written after the value (a stiffness per unit mass, acceleration
         per displacement, for the double integrator of report eq. 5.1.1).
+    sqrt : bool, default=False
+        Radius ``scale * sqrt(stiffness)`` instead of ``scale * stiffness``.
 
     Returns
     -------
@@ -695,7 +701,7 @@ def plot_stiffness_key(
 
     ax = _get_ax(ax)
     color = "C0" if color is None else color
-    radius = scale * stiffness
+    radius = scale * (np.sqrt(stiffness) if sqrt else stiffness)
     key = AnchoredAuxTransformBox(ax.transData, loc=loc, frameon=True, pad=0.4)
     key.drawing_area.add_artist(
         mpl.patches.Ellipse(
