@@ -1,4 +1,6 @@
-"""Wrapped GMM and wrapped GMR on a phase-driven gait (report §2.3 and §3.2).
+"""
+Wrapped GMM and wrapped GMR on a phase-driven gait (report §2.3 and 3.2)
+========================================================================
 
 Six demonstrations of a walking cycle, each recorded from a different starting
 phase: the gait phase ``phi`` (periodic, 2 pi) drives a hip and a knee angle, and
@@ -7,7 +9,8 @@ the foot's orientation ``theta`` turns once per cycle, so it wraps at 2 pi too.
 periodic; wrapped GMR (eq. 3.2.1) then retrieves ``P(hip, knee, theta | phi)``.
 
 Figure: the hip and knee flow tubes over one and a half cycles, continuous where
-the phase wraps, against a plain GMM whose regression jumps there; the foot
+the phase wraps, against a plain GMM whose regression jumps there (the insets
+zoom on the wrap and print both jumps); the foot
 orientation, averaged on the circle (a plain GMM averages the two sides of the
 wrap to the middle of the period); and the hip-knee cycle, which the wrapped
 model closes.
@@ -62,8 +65,31 @@ def _wrapped_line(ax, x, y, **kwargs):
     return ax.plot(x, y, **kwargs)
 
 
+def _wrap_inset(ax, X, y, wrapped, plain, j, jump_w, jump_p, half=0.25):
+    """Zoom on phi = 2 pi: the plain GMR jumps there, the wrapped one does not."""
+    inset = ax.inset_axes([0.05, 0.56, 0.33, 0.36])
+    left = np.linspace(TWO_PI - half, TWO_PI, 50, endpoint=False)
+    right = np.linspace(TWO_PI, TWO_PI + half, 50)
+    near = np.abs(np.mod(X[:, 0] + np.pi, TWO_PI) - np.pi) < half
+    phase = np.where(X[near, 0] > np.pi, X[near, 0], X[near, 0] + TWO_PI)
+    inset.plot(phase, y[near, j], ".", ms=2, color="0.6")
+    both = np.r_[left, right]
+    inset.plot(both, wrapped.predict(both[:, None])[:, j], color="C0", lw=2)
+    for side in (left, right):
+        inset.plot(
+            side, plain.predict(np.mod(side, TWO_PI)[:, None])[:, j], "--", color="C3"
+        )
+    inset.axvline(TWO_PI, color="k", lw=0.6, ls=":")
+    inset.set_title(
+        f"at $\\varphi = 2\\pi$: plain jumps {jump_p:.3f},\nwrapped {jump_w:.0e} rad",
+        fontsize=7,
+    )
+    inset.tick_params(labelsize=6)
+    inset.set_xticks([TWO_PI - half, TWO_PI, TWO_PI + half], ["", "2$\\pi$", ""])
+
+
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument(
         "--out",
         type=Path,
@@ -94,10 +120,11 @@ def main(argv=None):
     eps = 1e-9
     ends_w = wrapped.predict(np.array([[TWO_PI - eps], [eps]]))
     ends_p = plain.predict(np.array([[TWO_PI - eps], [eps]]))
+    jump_w = np.abs(ends_w[0, :2] - ends_w[1, :2])
+    jump_p = np.abs(ends_p[0, :2] - ends_p[1, :2])
     print(
-        "jump at the wrap (hip, knee): wrapped "
-        f"{np.abs(ends_w[0, :2] - ends_w[1, :2]).max():.1e} rad, plain GMM "
-        f"{np.abs(ends_p[0, :2] - ends_p[1, :2]).max():.3f} rad"
+        f"jump at the wrap (hip, knee): wrapped {jump_w.max():.1e} rad, plain GMM "
+        f"{jump_p.max():.3f} rad"
     )
     err = np.abs((mean_w[:, 2] - truth[:, 2] + np.pi) % TWO_PI - np.pi)
     print(
@@ -135,6 +162,7 @@ def main(argv=None):
         ax.set_ylabel(f"{names[j]} (rad)")
         ax.set_title(f"E[{names[j]} | $\\varphi$] $\\pm$ {N_STD:g} std")
         ax.legend(loc="upper right", fontsize=8)
+        _wrap_inset(ax, X, y, wrapped, plain, j, jump_w[j], jump_p[j])
 
     ax = axes[1, 0]
     ax.plot(X[:, 0], y[:, 2], ".", ms=2, color="0.6")
