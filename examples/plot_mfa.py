@@ -1,4 +1,6 @@
-"""Mixture of factor analyzers on high-dimensional demonstrations (report §2.2).
+"""
+Mixture of factor analyzers on high-dimensional demonstrations (report §2.2)
+============================================================================
 
 A 40-joint arm is shown four demonstrations of 30 time steps each: 120 samples of
 the 41-D joint variable ``[t, q]``. The joints move in synergy, driven by three
@@ -11,7 +13,16 @@ samples in 41 dimensions), held up only by ``reg_covar``, and a fifth, held-out
 demonstration is wildly improbable under it. An MFA with d=3 factors per component
 (``Sigma_k = Lambda_k Lambda_k^T + Psi_k``, eq. 2.2.4) needs ``4 * (41 * 3 - 3 +
 41)`` = 644 and generalizes; its BIC picks the number of factors. GMR works on the
-MFA unchanged, through its reconstructed full covariances.
+MFA unchanged, through its reconstructed full covariances: the per-joint GMR
+means of the two models nearly coincide (the figure prints how far apart they
+are and draws the full GMM dashed on top).
+
+The held-out log-likelihood is not monotone in d, and the figure prints it next to
+the training log-likelihood, which is: below the three synergies, a synergy left
+out of the factors is modelled as independent joint noise ``Psi``, which fits the
+training demonstrations but not a held-out one whose amplitudes differ (d = 2 can
+then score below d = 1); above three, the extra factors fit the training noise
+and the held-out score falls slowly.
 
 Run ``python examples/plot_mfa.py [--out DIR]``; the PNG goes to DIR (default
 ``examples/output/``).
@@ -70,11 +81,37 @@ def plot_joint(ax, t, train, test, models, joint):
         ax.plot(t, demo[:, joint], color="0.6", linewidth=0.8)
     ax.plot(t, test[:, joint], "k--", linewidth=1.2, label="held-out demo")
     t_query = np.linspace(0.0, 1.0, 200)
-    for (name, model), color in zip(models.items(), ("C3", "C0"), strict=True):
+    means = {}
+    # MFA first, the full GMM on top: its mean dashed, its tube as an outline.
+    for name in reversed(list(models)):
+        model = models[name]
         mean, cov = model.predict(t_query[:, None], return_cov=True)
-        plot_flow_tube(
-            t_query, mean, cov, dim=joint, n_std=N_STD, ax=ax, color=color, label=name
-        )
+        means[name] = mean[:, joint]
+        if name == "full GMM":
+            std = np.sqrt(cov[:, joint, joint])
+            ax.plot(t_query, mean[:, joint], "--", color="C3", lw=1.5, label=name)
+            for sign in (-1, 1):
+                ax.plot(t_query, mean[:, joint] + sign * N_STD * std, ":", color="C3")
+        else:
+            plot_flow_tube(
+                t_query,
+                mean,
+                cov,
+                dim=joint,
+                n_std=N_STD,
+                ax=ax,
+                color="C0",
+                label=name,
+            )
+    gap = np.abs(np.subtract(*means.values())).max()
+    ax.text(
+        0.98,
+        0.03,
+        f"GMR means differ by at most {gap:.3f}",
+        transform=ax.transAxes,
+        ha="right",
+        fontsize=8,
+    )
     ax.set_xlabel("t")
     ax.set_ylabel(f"$q_{{{joint}}}$")
     ax.set_title(f"GMR of joint {joint}: mean $\\pm$ {N_STD:g} std")
@@ -103,9 +140,28 @@ def plot_spectra(ax, gmm, mfa, d):
     ax.legend(fontsize=8)
 
 
-def plot_scores(ax, gmm, mfas, t_test, test, best_d):
+def plot_scores(ax, gmm, mfas, t_test, test, best_d, t_all, q_all):
     held_out = [mfas[d].score(t_test, test) for d in FACTORS]
-    ax.plot(list(FACTORS), held_out, "o-", color="C0", label="MFA")
+    train = [mfas[d].score(t_all, q_all) for d in FACTORS]
+    ax.plot(list(FACTORS), held_out, "o-", color="C0", label="MFA, held-out")
+    ax.plot(list(FACTORS), train, "s--", color="C2", ms=4, label="MFA, training")
+    ax.text(
+        0.98,
+        0.3,
+        "d  held-out  training\n"
+        + "\n".join(
+            f"{d}  {h:8.1f}  {tr:8.1f}"
+            for d, h, tr in zip(FACTORS, held_out, train, strict=True)
+        )
+        + f"\nfewer factors than the {N_SYNERGIES} synergies:\n the rest goes"
+        " to the diagonal Psi\nmore: the extra factors fit noise",
+        transform=ax.transAxes,
+        ha="right",
+        va="bottom",
+        family="monospace",
+        fontsize=7,
+        bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.9},
+    )
     gmm_score = gmm.score(t_test, test)
     ax.axhline(gmm_score, color="C3", label=f"full GMM ({gmm_score:.0f})")
     ax.axvline(best_d, color="0.5", linestyle=":", label=f"BIC choice d={best_d}")
@@ -113,12 +169,12 @@ def plot_scores(ax, gmm, mfas, t_test, test, best_d):
     ax.set_ylim(3.0 * min(gmm_score, -100.0), 3.0 * max(max(held_out), 100.0))
     ax.set_xlabel("number of factors d")
     ax.set_ylabel("held-out log-likelihood / sample")
-    ax.set_title("held-out demonstration")
+    ax.set_title("log-likelihood per sample by the number of factors")
     ax.legend(fontsize=8)
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument(
         "--out",
         type=Path,
@@ -146,7 +202,9 @@ def main(argv=None):
     for d, m in mfas.items():
         print(
             f"MFA K={N_COMPONENTS} d={d}: held-out log-lik "
-            f"{m.score(t_test, test):7.1f} / sample, BIC {bics[d]:8.0f}"
+            f"{m.score(t_test, test):7.1f} / sample (training "
+            f"{m.score(t_all, q_all):5.1f}), BIC {bics[d]:8.0f}, "
+            f"{m.n_iter_} EM iterations, converged={m.converged_}"
         )
     print(f"BIC picks d={best_d} (the data have {N_SYNERGIES} synergies)")
 
@@ -155,10 +213,10 @@ def main(argv=None):
     plot_joint(axes[0, 0], t, train, test, models, joint=0)
     plot_joint(axes[0, 1], t, train, test, models, joint=1)
     plot_spectra(axes[1, 0], gmm, mfa, best_d)
-    plot_scores(axes[1, 1], gmm, mfas, t_test, test, best_d)
+    plot_scores(axes[1, 1], gmm, mfas, t_test, test, best_d, t_all, q_all)
     fig.suptitle(
         f"{N_JOINTS}-joint demonstrations, {t_all.shape[0]} samples: "
-        f"MFA vs full GMM (K={N_COMPONENTS})\nthe per-joint GMR tubes nearly "
+        f"MFA vs full GMM (K={N_COMPONENTS})\nthe per-joint GMR means nearly "
         "coincide; the models differ in how the joints covary (bottom)"
     )
     fig.tight_layout()
