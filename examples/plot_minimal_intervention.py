@@ -1,6 +1,6 @@
 """
 Minimal-intervention control from demonstrations (report Fig. 4 and 5)
-=====================================================================
+======================================================================
 
 Six demonstrations of a 2-D movement agree at the start, half-way and at the end
 and spread in between. A GMM on ``(t, x)`` and GMR give a reference

@@ -1,5 +1,7 @@
-"""Smoke test: every script in examples/ runs headless and saves a figure."""
+"""Every script in examples/ runs headless, saves a figure and has a gallery header."""
 
+import ast
+import importlib.util
 import os
 import subprocess
 import sys
@@ -34,3 +36,40 @@ def test_example_runs_and_saves_a_png(script, tmp_path):
     pngs = sorted(out.glob("*.png"))
     assert pngs, f"{script.name} wrote no PNG to --out {out}\nstdout:\n{proc.stdout}"
     assert all(p.stat().st_size > 0 for p in pngs)
+
+
+def _load(script):
+    spec = importlib.util.spec_from_file_location(script.stem, script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("script", EXAMPLES, ids=[p.name for p in EXAMPLES])
+def test_example_has_a_gallery_header(script):
+    # sphinx-gallery: a module docstring whose first line is the title,
+    # underlined with '=' at least as long as the title.
+    doc = ast.get_docstring(ast.parse(script.read_text(encoding="utf-8")))
+    assert doc, f"{script.name} has no module docstring"
+    title, underline = doc.splitlines()[:2]
+    assert title.strip() and set(underline) == {"="}, (title, underline)
+    assert len(underline) >= len(title)
+
+
+def test_fig4_finite_horizon_lqr_reduces_accelerations_and_jerks():
+    """The report's Fig. 4 claim, as the example measures it."""
+    ex = _load(EXAMPLES_DIR / "plot_minimal_intervention.py")
+    t, y, _ = ex.make_demonstrations(
+        n_demos=6, n_steps=ex.N_STEPS, duration=ex.DURATION, random_state=0
+    )
+    dt = t[1] - t[0]
+    _, mean, cov, gains = ex.fit_controllers(t, y, dt)
+    ref = ex.motion_stats(mean, dt)
+    run = ex.reproduce(mean, gains["finite"], dt).position
+    lqr = ex.motion_stats(run, dt)
+    # Lower by a margin far above finite-difference noise (the example prints
+    # 4.25 < 6.16, 12.2 < 35.3, 48.8 < 152).
+    for key in ("mean |a|", "max |a|", "mean |j|"):
+        assert lqr[key] < 0.8 * ref[key], (key, lqr[key], ref[key])
+    # ... while staying inside the demonstrated variability.
+    assert ex.mahalanobis(run, mean, cov).max() < ex.N_STD
