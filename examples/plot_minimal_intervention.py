@@ -12,7 +12,10 @@ as one scikit-learn Pipeline.
 **Figure 4** checks the report's caption: (b) reproducing the reference path
 defined by the centers ``x_hat_t`` of the Gaussians retrieved by GMR, with its
 acceleration profile, against (c) the LQR reproduction, which should reduce the
-accelerations and jerks while staying inside the demonstrated variability. Both
+accelerations and jerks while staying inside the demonstrated variability. GMR
+retrieves one Gaussian per time step (section 5: "a reference trajectory in the
+form of a full distribution N(x_hat_t, Sigma_t) varying at each time step t"), so
+the path of (b) is the GMR mean, reproduced exactly. Both
 start in the demonstrated state (``x_hat_0`` and its velocity). The figure prints
 mean and max ``|acceleration|`` and mean ``|jerk|`` of both (finite differences of
 the positions, the same for every path) and says which controller bears the
