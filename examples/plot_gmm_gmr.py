@@ -19,6 +19,8 @@ curved stretch extrapolates its line beyond the data, here the broad component
 of the rising phase until the narrow via-point component at t = 0.5 takes over.
 The BIC choice, K = 9, keeps the mean within 0.008 of the demonstrations.
 
+The figures stay open after saving, so that sphinx-gallery shows them.
+
 Run ``python examples/plot_gmm_gmr.py [--out DIR]``; the PNGs go to DIR
 (default ``examples/output/``).
 """
@@ -167,7 +169,6 @@ def main(argv=None):
     for name, fig in [("fig1_em.png", fig1), ("fig2_gmm_gmr.png", fig2)]:
         path = args.out / name
         fig.savefig(path, dpi=110)
-        plt.close(fig)
         print(f"saved {path}")
 
 

@@ -24,6 +24,8 @@ training demonstrations but not a held-out one whose amplitudes differ (d = 2 ca
 then score below d = 1); above three, the extra factors fit the training noise
 and the held-out score falls slowly.
 
+The figures stay open after saving, so that sphinx-gallery shows them.
+
 Run ``python examples/plot_mfa.py [--out DIR]``; the PNG goes to DIR (default
 ``examples/output/``).
 """
@@ -222,7 +224,6 @@ def main(argv=None):
     fig.tight_layout()
     path = args.out / "mfa_high_dim.png"
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     print(f"saved {path}")
 
 

@@ -30,6 +30,8 @@ the movement (the finite horizon anticipates the via-points and relaxes at the
 end) and their response to a push, measured as the difference between the pushed
 and the unpushed run.
 
+The figures stay open after saving, so that sphinx-gallery shows them.
+
 Run ``python examples/plot_minimal_intervention.py [--out DIR]``; the PNGs go to
 DIR (default ``examples/output/``).
 """
@@ -357,7 +359,6 @@ def main(argv=None):
     ]:
         path = args.out / name
         fig.savefig(path, dpi=110)
-        plt.close(fig)
         print(f"saved {path}")
 
 

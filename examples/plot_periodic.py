@@ -15,6 +15,8 @@ orientation, averaged on the circle (a plain GMM averages the two sides of the
 wrap to the middle of the period); and the hip-knee cycle, which the wrapped
 model closes.
 
+The figures stay open after saving, so that sphinx-gallery shows them.
+
 Run ``python examples/plot_periodic.py [--out DIR]``; the PNG goes to DIR
 (default ``examples/output/``).
 """
@@ -207,7 +209,6 @@ def main(argv=None):
 
     path = args.out / "periodic_gait.png"
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     print(f"saved {path}")
 
 

@@ -17,6 +17,8 @@ along the goal's first axis.
   simulated reproduction, against the ground truth and a plain GMM fitted on
   global coordinates.
 
+The figures stay open after saving, so that sphinx-gallery shows them.
+
 Run ``python examples/plot_task_parameterized.py [--out DIR]``; the PNGs go to DIR
 (default ``examples/output/``).
 """
@@ -240,7 +242,6 @@ def main(argv=None):
     ):
         path = args.out / name
         fig.savefig(path, dpi=110)
-        plt.close(fig)
         print(f"saved {path}")
 
 
