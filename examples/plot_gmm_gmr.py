@@ -39,6 +39,9 @@ from skpbd.datasets import make_demonstrations
 from skpbd.mixture import GMM
 from skpbd.plotting import plot_flow_tube, plot_flow_tube_2d, plot_mixture
 
+# sphinx-gallery runs the script from its folder without __file__.
+HERE = Path(globals().get("__file__", "plot.py")).resolve().parent
+
 N_COMPONENTS = 5  # Figure 1 (EM from a random start)
 COMPONENTS = range(2, 13)  # Figure 2: K by BIC over this grid
 N_STD = 2.0  # ellipses and tubes at two standard deviations
@@ -127,11 +130,13 @@ def gmm_and_gmr(t, y, demos, t_demo):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser = argparse.ArgumentParser(
+        description=(__doc__ or "").strip().partition("\n")[0]
+    )
     parser.add_argument(
         "--out",
         type=Path,
-        default=Path(__file__).resolve().parent / "output",
+        default=HERE / "output",
         help="directory for the PNG files (default: examples/output/)",
     )
     args = parser.parse_args(argv)

@@ -43,6 +43,9 @@ from sklearn.exceptions import ConvergenceWarning
 from skpbd.mixture import GMM, MFA
 from skpbd.plotting import plot_flow_tube
 
+# sphinx-gallery runs the script from its folder without __file__.
+HERE = Path(globals().get("__file__", "plot.py")).resolve().parent
+
 N_JOINTS, N_SYNERGIES, N_DEMOS, N_STEPS = 40, 3, 5, 30
 N_COMPONENTS = 4
 FACTORS = range(1, 7)
@@ -176,11 +179,13 @@ def plot_scores(ax, gmm, mfas, t_test, test, best_d, t_all, q_all):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser = argparse.ArgumentParser(
+        description=(__doc__ or "").strip().partition("\n")[0]
+    )
     parser.add_argument(
         "--out",
         type=Path,
-        default=Path(__file__).resolve().parent / "output",
+        default=HERE / "output",
         help="directory for the PNG file (default: examples/output/)",
     )
     args = parser.parse_args(argv)

@@ -50,6 +50,9 @@ from skpbd.datasets import make_demonstrations
 from skpbd.mixture import GMM
 from skpbd.plotting import plot_flow_tube_2d, plot_stiffness, plot_stiffness_key
 
+# sphinx-gallery runs the script from its folder without __file__.
+HERE = Path(globals().get("__file__", "plot.py")).resolve().parent
+
 N_STEPS = 200
 DURATION = 2.0
 CONTROL_COST = 1e-3  # R = r I; the gains scale as sqrt(1 / r)
@@ -304,11 +307,13 @@ def figure5(t_demo, demos, mean, cov, gains, dt):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser = argparse.ArgumentParser(
+        description=(__doc__ or "").strip().partition("\n")[0]
+    )
     parser.add_argument(
         "--out",
         type=Path,
-        default=Path(__file__).resolve().parent / "output",
+        default=HERE / "output",
         help="directory for the PNG files (default: examples/output/)",
     )
     args = parser.parse_args(argv)

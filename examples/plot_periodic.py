@@ -32,6 +32,9 @@ import numpy as np
 from skpbd.mixture import GMM, WrappedGMM
 from skpbd.plotting import plot_flow_tube
 
+# sphinx-gallery runs the script from its folder without __file__.
+HERE = Path(globals().get("__file__", "plot.py")).resolve().parent
+
 TWO_PI = 2.0 * np.pi
 N_COMPONENTS = 8
 N_STD = 2.0
@@ -91,11 +94,13 @@ def _wrap_inset(ax, X, y, wrapped, plain, j, jump_w, jump_p, half=0.25):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser = argparse.ArgumentParser(
+        description=(__doc__ or "").strip().partition("\n")[0]
+    )
     parser.add_argument(
         "--out",
         type=Path,
-        default=Path(__file__).resolve().parent / "output",
+        default=HERE / "output",
         help="directory for the PNG file (default: examples/output/)",
     )
     args = parser.parse_args(argv)

@@ -42,6 +42,9 @@ from skpbd.plotting import (
     plot_stiffness_key,
 )
 
+# sphinx-gallery runs the script from its folder without __file__.
+HERE = Path(globals().get("__file__", "plot.py")).resolve().parent
+
 N_COMPONENTS = 6
 N_STEPS = 100
 
@@ -194,11 +197,13 @@ def figure_8(tpgmm, gmm, task, t):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser = argparse.ArgumentParser(
+        description=(__doc__ or "").strip().partition("\n")[0]
+    )
     parser.add_argument(
         "--out",
         type=Path,
-        default=Path(__file__).resolve().parent / "output",
+        default=HERE / "output",
         help="directory for the PNG files (default: examples/output/)",
     )
     args = parser.parse_args(argv)
