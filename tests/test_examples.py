@@ -73,3 +73,30 @@ def test_fig4_finite_horizon_lqr_reduces_accelerations_and_jerks():
         assert lqr[key] < 0.8 * ref[key], (key, lqr[key], ref[key])
     # ... while staying inside the demonstrated variability.
     assert ex.mahalanobis(run, mean, cov).max() < ex.N_STD
+
+
+# How sphinx-gallery executes a script: its text without the module docstring,
+# no __file__, __doc__ empty, run from its folder, argv without options.
+GALLERY_EXEC = """
+import ast, sys
+path = sys.argv[1]
+tree = ast.parse(open(path, encoding="utf-8").read())
+tree.body = tree.body[1:]  # the docstring becomes the gallery's text
+sys.argv = [path]
+exec(compile(tree, path, "exec"), {"__name__": "__main__", "__doc__": ""})
+"""
+
+
+@pytest.mark.parametrize("script", EXAMPLES, ids=[p.name for p in EXAMPLES])
+def test_example_runs_as_sphinx_gallery_runs_it(script, tmp_path):
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.run(
+        [sys.executable, "-c", GALLERY_EXEC, str(script)],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert sorted((tmp_path / "output").glob("*.png"))
