@@ -15,7 +15,9 @@ acceleration profile, against (c) the LQR reproduction, which should reduce the
 accelerations and jerks while staying inside the demonstrated variability. GMR
 retrieves one Gaussian per time step (section 5: "a reference trajectory in the
 form of a full distribution N(x_hat_t, Sigma_t) varying at each time step t"), so
-the path of (b) is the GMR mean, reproduced exactly. Both
+the path of (b) is the GMR mean, reproduced exactly (the script also prints the
+other reading, a stiff tracker of the K component centers in turn, whose
+accelerations are far larger still). Both
 start in the demonstrated state (``x_hat_0`` and its velocity). The figure prints
 mean and max ``|acceleration|`` and mean ``|jerk|`` of both (finite differences of
 the positions, the same for every path) and says which controller bears the
@@ -350,6 +352,11 @@ def main(argv=None):
             f"  started at rest instead, LQR {horizon:8s} "
             + "  ".join(f"{v:7.2f}" for v in s.values())
         )
+    steps, s = stepwise_centers(pipe[0], t_demo, dt, gains["infinite"].stiffness)
+    print(
+        "  another reading of (b), a stiff PD tracking the K centers in turn "
+        f"({steps} switches): " + "  ".join(f"{v:7.2f}" for v in s.values())
+    )
     fig5, stats5 = figure5(t_demo, demos, mean, cov, gains, dt)
     for horizon, s in stats5.items():
         print(
@@ -365,6 +372,24 @@ def main(argv=None):
         path = args.out / name
         fig.savefig(path, dpi=110)
         print(f"saved {path}")
+
+
+def stepwise_centers(gmm, t_demo, dt, stiffness):
+    """The K component centers in time order, tracked by a stiff PD controller.
+
+    Component k is the target while its input weight h_k(t) (eq. 3.0.8, from
+    the marginal in t) is the largest; the PD has the largest infinite-horizon
+    stiffness, critically damped. Printed only, as the other reading of (b).
+    """
+    var_t = gmm.covariances_[:, 0, 0]
+    log_h = np.log(gmm.weights_) - 0.5 * (
+        (t_demo[:, None] - gmm.means_[:, 0]) ** 2 / var_t + np.log(var_t)
+    )
+    active = np.argmax(log_h, axis=1)
+    kp = np.linalg.eigvalsh(stiffness).max()
+    target = gmm.means_[active, 1:]
+    run = simulate(target, kp, 2.0 * np.sqrt(kp), dt=dt)
+    return int((np.diff(active) != 0).sum()), motion_stats(run.position, dt)
 
 
 def _sqrtm(mat):
