@@ -41,6 +41,7 @@ from .._validation import (
     check_real,
     fast_rows,
 )
+from . import _online, _stats
 
 INIT_METHODS = ("kmeans", "k-means++", "random", "random_from_data", "time")
 
@@ -208,7 +209,10 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
     def _check_model_params(self, Z):  # pragma: no cover - every model overrides
         raise NotImplementedError
 
-    def _m_step(self, data, resp):  # pragma: no cover
+    def _stats_from_resp(self, data, resp):  # pragma: no cover
+        raise NotImplementedError
+
+    def _m_step_from_stats(self, stats) -> None:  # pragma: no cover
         raise NotImplementedError
 
     def _weighted_log_prob(self, data):  # pragma: no cover
@@ -226,6 +230,23 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
     def _em_data(self, Z):
         """What the E- and M-steps receive; models may precompute statistics."""
         return Z
+
+    # The M-step is the model's update from weighted sufficient statistics
+    # (mixture._stats): fit, partial_fit and skpbd.distributed all run it, on the
+    # statistics of all the data, of a running average, or of summed blocks.
+    def _m_step(self, data, resp) -> None:
+        """M-step (eq. 2.0.6-2.0.8): the statistics of ``resp``, then the update."""
+        self._m_step_from_stats(self._stats_from_resp(data, resp))
+
+    def _add_stats(self, a, b):
+        """Statistics of the union of two sets of samples (default: same chart)."""
+        return _stats.add(a, b)
+
+    def _em_step(self, data) -> float:
+        """One EM iteration on in-memory data; the E-step's mean log-likelihood."""
+        log_norm, resp = self._e_step(data)
+        self._m_step(data, resp)
+        return float(log_norm.mean())
 
     def _init_matrix(self, Z) -> np.ndarray:
         """The 2-D matrix that the clustering initializations partition."""
@@ -368,12 +389,15 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         k = self.n_components
         return 8 * n_samples * (_RESP_ARRAYS * k + 2 * n_columns)
 
-    def _run_em(self, data, lower_bound: float, init: int):
+    def _run_em(self, step, lower_bound: float, init: int):
         """EM from the current parameters until :func:`_stopped` or ``max_iter``.
 
-        ``lower_bound`` is the bound to compare the first iteration with (the
-        previous fit's on a warm start, else -inf). Returns the last bound, the
-        bounds of every iteration, and whether the run converged.
+        ``step()`` runs one iteration (E-step, M-step) and returns the E-step's
+        mean log-likelihood: :meth:`_em_step` on in-memory data, or the summed
+        blocks of :func:`skpbd.distributed.fit`. ``lower_bound`` is the bound to
+        compare the first iteration with (the previous fit's on a warm start,
+        else -inf). Returns the last bound, the bounds of every iteration, and
+        whether the run converged.
         """
         bounds: list[float] = []
         converged = False
@@ -381,9 +405,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         first = np.isfinite(lower_bound)
         for n_iter in range(1, self.max_iter + 1):
             previous = lower_bound
-            log_norm, resp = self._e_step(data)
-            self._m_step(data, resp)
-            lower_bound = float(log_norm.mean())
+            lower_bound = step()
             bounds.append(lower_bound)
             change = lower_bound - previous
             if self.verbose >= 2 and n_iter % self.verbose_interval == 0:
@@ -425,6 +447,18 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         -------
         self : object
         """
+        return self._fit(X, y)
+
+    def _fit(self, X, y, em_step=None):
+        """:meth:`fit`, with EM iterations run by ``em_step`` when given.
+
+        ``X, y`` are validated and initialize the model (every initialization
+        method sees them); ``em_step()``, if given, runs each iteration instead of
+        :meth:`_em_step` on them and returns the mean log-likelihood. That is how
+        :func:`skpbd.distributed.fit` initializes from a sample of the blocks and
+        iterates over all of them.
+        """
+        self._reset_online()
         Z = self._fit_data(X, y)
         self._check_common_params(Z.shape[0])
         self._check_model_params(Z)
@@ -462,7 +496,9 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
                 best = (-np.inf, self._get_state(), [], False)
                 continue
             previous = self.lower_bound_ if resume else -np.inf
-            lower_bound, bounds, converged = self._run_em(data, previous, init)
+            lower_bound, bounds, converged = self._run_em(
+                em_step or (lambda: self._em_step(data)), previous, init
+            )
             if best is None or lower_bound > best[0]:
                 best = (lower_bound, self._get_state(), bounds, converged)
 
@@ -480,6 +516,89 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
             )
         self._after_fit()
         return self
+
+    # --------------------------------------------------------- online EM
+    def partial_fit(self, X, y=None):
+        """Update the model with one chunk of data by stepwise EM (report §2).
+
+        The first call (on an unfitted model) initializes by :meth:`fit` on its
+        chunk; each later call, or a call after :meth:`fit`, runs one E-step on
+        the chunk with the current parameters and moves the running sufficient
+        statistics towards the chunk's by the step size ``rho_t = max((t +
+        learning_offset) ** -learning_decay, forgetting)`` (Cappé & Moulines,
+        2009; Neal & Hinton, 1998), then runs the M-step on them. Nothing but
+        the statistics (O(K D^2)) is kept between calls, so a stream of any length
+        fits in memory. :meth:`fit` starts over.
+
+        Parameters
+        ----------
+        X : array-like of shape (N_chunk, n_features)
+            Inputs of the chunk, with the same columns (and feature names) as in
+            the first call.
+        y : array-like of shape (N_chunk,) or (N_chunk, n_outputs), default=None
+            Outputs, if the model learns the joint density of ``[X, y]``: given in
+            every call or in none.
+
+        Returns
+        -------
+        self : object
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from skpbd import GMM
+        >>> rng = np.random.default_rng(0)
+        >>> gmm = GMM(n_components=2, random_state=0)
+        >>> for _ in range(5):
+        ...     chunk = np.concatenate([rng.normal(-3, 1, 100), rng.normal(3, 1, 100)])
+        ...     gmm = gmm.partial_fit(chunk[:, None])
+        >>> gmm.n_batch_iter_
+        5
+        >>> np.sort(gmm.means_.ravel()).round(0)
+        array([-3.,  3.])
+        """
+        _online.check_schedule(self)
+        if not hasattr(self, "converged_"):
+            self._fit(X, y)  # resets the running statistics
+            # The first chunk's statistics at the fitted parameters start the
+            # running average.
+            Z = self._fitted_rows(X, y)
+            data = self._em_data(Z)
+            _, resp = self._e_step(data)
+            self._running_stats_ = _online.per_sample(
+                self._stats_from_resp(data, resp), Z.shape[0]
+            )
+            self.n_batch_iter_ = 1
+            return self
+        if (y is None) != (self.n_outputs_ == 0):
+            raise ValueError(
+                "y must be given in every call to partial_fit or in none: the model "
+                f"was fitted {'with' if self.n_outputs_ else 'without'} outputs."
+            )
+        Z = self._fitted_rows(X, y)
+        data = self._em_data(Z)
+        log_norm, resp = self._e_step(data)
+        chunk = _online.per_sample(self._stats_from_resp(data, resp), Z.shape[0])
+        t = getattr(self, "n_batch_iter_", 0)
+        running = getattr(self, "_running_stats_", None)
+        if running is None:  # after fit: the chunk is the whole history
+            running = chunk
+        else:
+            rho = _online.step_size(self, t)
+            running = self._add_stats(
+                _stats.scale(running, 1.0 - rho), _stats.scale(chunk, rho)
+            )
+        self._m_step_from_stats(running)
+        self._running_stats_ = running
+        self.n_batch_iter_ = t + 1
+        self.lower_bound_ = float(log_norm.mean())
+        self._after_fit()
+        return self
+
+    def _reset_online(self) -> None:
+        """Forget the running statistics of :meth:`partial_fit` (``fit`` starts over)."""
+        self._running_stats_ = None
+        self.n_batch_iter_ = 0
 
     def _after_fit(self) -> None:
         """Precompute the GMR terms for the fitted split (inputs X, outputs y)."""
@@ -513,6 +632,16 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         )
 
     # --------------------------------------------------------------- scoring
+    def _fitted_rows(self, X, y) -> np.ndarray:
+        """Rows of a fitted model's joint data, validated with ``reset=False``.
+
+        ``X`` alone for a density model, ``[X, y]`` (:meth:`_joint_rows`) for a
+        model fitted with outputs.
+        """
+        X = validate_data(self, X, reset=False, dtype=np.float64)
+        _refuse_sparse(y, "y")
+        return self._joint_rows(X, y) if self.n_outputs_ else X
+
     def _joint_rows(self, X, y) -> np.ndarray:
         """Validated ``[X, y]`` rows for scoring: ``y`` shaped as ``fit`` takes it."""
         y = check_array_finite(y, "y")

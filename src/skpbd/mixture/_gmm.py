@@ -65,6 +65,23 @@ default='kmeans'
         change and the elapsed time every ``verbose_interval`` iterations.
     verbose_interval : int, default=10
         Iterations between two printed lines.
+    learning_decay : float, default=0.6
+        ``kappa`` in (0.5, 1] of the step sizes ``rho_t = (t + learning_offset)
+        ** -kappa`` of :meth:`partial_fit` (stepwise EM): larger forgets the first
+        chunks more slowly; 1 with ``learning_offset=1`` weighs every chunk
+        equally.
+    learning_offset : float, default=2.0
+        ``t0 >= 1`` of the step sizes: larger makes the first steps smaller.
+    forgetting : float, default=0.0
+        Floor in [0, 1) on the step size of :meth:`partial_fit`: with a floor
+        ``f > 0`` old chunks lose weight by at least ``(1 - f)`` per chunk, so the
+        model tracks a skill that drifts.
+    n_jobs : int or None, default=None
+        Threads of the E-step (and of ``score_samples``): blocks of samples run in
+        parallel, each on one core with BLAS limited to one thread, and the
+        results do not depend on the count. ``None`` uses as many threads as the
+        BLAS library is allowed (by default every core; ``threadpoolctl`` limits
+        apply); ``-1`` every core.
 
     Attributes
     ----------
@@ -118,6 +135,10 @@ default='kmeans'
         warm_start=False,
         verbose=0,
         verbose_interval=10,
+        learning_decay=0.6,
+        learning_offset=2.0,
+        forgetting=0.0,
+        n_jobs=None,
     ):
         self.n_components = n_components
         self.covariance_type = covariance_type
@@ -135,6 +156,10 @@ default='kmeans'
         self.warm_start = warm_start
         self.verbose = verbose
         self.verbose_interval = verbose_interval
+        self.learning_decay = learning_decay
+        self.learning_offset = learning_offset
+        self.forgetting = forgetting
+        self.n_jobs = n_jobs
 
     @classmethod
     def from_parameters(
@@ -238,10 +263,13 @@ default='kmeans'
                 np.swapaxes(inv_factor, -1, -2) @ inv_factor, factor, p
             )
 
-    def _m_step(self, data, resp):
-        """M-step from the weighted statistics (eq. 2.0.6-2.0.8, 2.1.1-2.1.2)."""
+    def _stats_from_resp(self, data, resp) -> _stats.MomentStats:
+        """Weighted statistics of the data (eq. 2.0.6-2.0.8), one frame."""
         diagonal = self.covariance_type in ("diag", "spherical")
-        stats = _stats.accumulate(data, resp, diagonal=diagonal)
+        return _stats.accumulate(data, resp, diagonal=diagonal)
+
+    def _m_step_from_stats(self, stats: _stats.MomentStats) -> None:
+        """Parameters from statistics, regularized (eq. 2.0.6-2.0.8, 2.1.1-2.1.2)."""
         weights, means, cov = _stats.m_step(
             stats, self.covariance_type, self.reg_covar, self.eigenvalue_floor
         )

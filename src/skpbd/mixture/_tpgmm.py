@@ -235,6 +235,23 @@ default='time'
         final lower bound, convergence, time); 2 also prints the lower bound, its
         change and the elapsed time every ``verbose_interval`` iterations.
     verbose_interval : int, default=10
+    learning_decay : float, default=0.6
+        ``kappa`` in (0.5, 1] of the step sizes ``rho_t = (t + learning_offset)
+        ** -kappa`` of :meth:`partial_fit` (stepwise EM): larger forgets the first
+        chunks more slowly; 1 with ``learning_offset=1`` weighs every chunk
+        equally.
+    learning_offset : float, default=2.0
+        ``t0 >= 1`` of the step sizes: larger makes the first steps smaller.
+    forgetting : float, default=0.0
+        Floor in [0, 1) on the step size of :meth:`partial_fit`: with a floor
+        ``f > 0`` old chunks lose weight by at least ``(1 - f)`` per chunk, so the
+        model tracks a skill that drifts.
+    n_jobs : int or None, default=None
+        Threads of the E-step (and of ``score_samples``): blocks of samples run in
+        parallel, each on one core with BLAS limited to one thread, and the
+        results do not depend on the count. ``None`` uses as many threads as the
+        BLAS library is allowed (by default every core; ``threadpoolctl`` limits
+        apply); ``-1`` every core.
 
     Attributes
     ----------
@@ -293,6 +310,10 @@ default='time'
         warm_start=False,
         verbose=0,
         verbose_interval=10,
+        learning_decay=0.6,
+        learning_offset=2.0,
+        forgetting=0.0,
+        n_jobs=None,
     ):
         self.n_components = n_components
         self.reg_covar = reg_covar
@@ -309,6 +330,10 @@ default='time'
         self.warm_start = warm_start
         self.verbose = verbose
         self.verbose_interval = verbose_interval
+        self.learning_decay = learning_decay
+        self.learning_offset = learning_offset
+        self.forgetting = forgetting
+        self.n_jobs = n_jobs
 
     # ------------------------------------------------------------ data hooks
     def _fit_data(self, X, y):
@@ -406,10 +431,13 @@ default='time'
             self.precisions_init, "precisions_init", self._means_shape() + (dj,)
         )
 
-    def _m_step(self, data, resp):
-        """M-step, eq. 6.0.2-6.0.4, from the per-frame weighted statistics, then
-        regularization (eq. 2.1.1-2.1.2); the frames share the responsibilities."""
-        stats = _stats.accumulate(data, resp)
+    def _stats_from_resp(self, data, resp) -> _stats.MomentStats:
+        """Per-frame weighted statistics; the frames share the responsibilities."""
+        return _stats.accumulate(data, resp)
+
+    def _m_step_from_stats(self, stats: _stats.MomentStats) -> None:
+        """M-step, eq. 6.0.2-6.0.4, from the per-frame statistics, then
+        regularization (eq. 2.1.1-2.1.2)."""
         weights, means, cov = _stats.m_step(
             stats, "full", self.reg_covar, self.eigenvalue_floor
         )

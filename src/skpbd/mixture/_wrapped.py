@@ -13,13 +13,15 @@ from .._numeric import TINY_COUNT
 from .._validation import check_int
 from ._em import BaseMixture, ConditionalMixture
 from ._gmm import GMM
+from ._stats import m_step as stats_m_step
 from ._wrapped_density import (
     MAX_OFFSETS,
     check_period,
     circular_mean,
     lattice,
-    m_step,
+    lattice_stats,
     wrap,
+    wrap_signed,
     wrapped_log_prob,
 )
 from ._wrapped_gmr import (
@@ -66,7 +68,8 @@ class WrappedGMM(GMM):
         offsets are accepted.
     covariance_type, reg_covar, eigenvalue_floor, max_iter, tol, n_init, \
 init_params, init_column, weights_init, means_init, precisions_init, \
-random_state, warm_start, verbose, verbose_interval
+random_state, warm_start, verbose, verbose_interval, learning_decay, \
+learning_offset, forgetting, n_jobs
         As in :class:`~skpbd.mixture.GMM`. The ``'kmeans'`` and ``'k-means++'``
         initializations cluster periodic columns through their embedding on a
         circle of the same circumference, so clusters that straddle the wrap stay
@@ -136,6 +139,10 @@ n_outputs_
         warm_start=False,
         verbose=0,
         verbose_interval=10,
+        learning_decay=0.6,
+        learning_offset=2.0,
+        forgetting=0.0,
+        n_jobs=None,
     ):
         super().__init__(
             n_components,
@@ -154,6 +161,10 @@ n_outputs_
             warm_start=warm_start,
             verbose=verbose,
             verbose_interval=verbose_interval,
+            learning_decay=learning_decay,
+            learning_offset=learning_offset,
+            forgetting=forgetting,
+            n_jobs=n_jobs,
         )
         self.period = period
         self.n_tiles = n_tiles
@@ -210,27 +221,41 @@ n_outputs_
         if self._periodic:
             self.means_ = wrap(self.means_, self.period_)
 
-    def _m_step(self, data, resp):
-        """M-step, eq. 2.3.6-2.3.8, on the images weighted by the last E-step."""
+    def _stats_from_resp(self, data, resp):
+        """Statistics of the lattice images weighted by the E-step (eq. 2.3.6-2.3.8)."""
         if not self._periodic:
-            super()._m_step(data, resp)
-            return
-        self._update(data, resp, self.means_, self.lattice_)
+            return super()._stats_from_resp(data, resp)
+        return lattice_stats(data, resp, self.means_, self.period_, self.lattice_)
 
-    def _update(self, data, resp, ref, offsets) -> None:
-        weights, means, cov = m_step(
-            data,
-            resp,
-            ref,
-            self.period_,
-            offsets,
-            self.reg_covar,
-            self.covariance_type,
-            self.eigenvalue_floor,
+    def _m_step_from_stats(self, stats) -> None:
+        """Shared M-step on the images' statistics; periodic means wrapped (2.3.6)."""
+        if not self._periodic:
+            super()._m_step_from_stats(stats)
+            return
+        weights, means, cov = stats_m_step(
+            stats, self.covariance_type, self.reg_covar, self.eigenvalue_floor
         )
         self.weights_ = weights
-        self.means_ = means
+        self.means_ = wrap(means, self.period_)
         self._set_covariances(cov)
+
+    def _add_stats(self, a, b):
+        """Merge statistics taken in charts of the circle that may differ by a period.
+
+        Each statistic is about centres in an unwrapped chart (online EM merges
+        statistics of different iterations, whose centres may lie on either side
+        of the wrap): ``b`` is moved by whole periods to the chart of ``a`` first.
+        """
+        if self._periodic:
+            shift = wrap_signed(b.location - a.location, self.period_) - (
+                b.location - a.location
+            )
+            b = b._replace(origin=b.origin + shift)
+        return super()._add_stats(a, b)
+
+    def _update(self, data, resp, ref, offsets) -> None:
+        """M-step on the images of ``offsets`` around ``ref`` (the initialization's)."""
+        self._m_step_from_stats(lattice_stats(data, resp, ref, self.period_, offsets))
 
     def _e_step(self, data):
         # The lattice axis takes the engine's generic normalization over offsets
