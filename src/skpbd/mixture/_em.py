@@ -458,7 +458,6 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         :func:`skpbd.distributed.fit` initializes from a sample of the blocks and
         iterates over all of them.
         """
-        self._reset_online()
         Z = self._fit_data(X, y)
         self._check_common_params(Z.shape[0])
         self._check_model_params(Z)
@@ -515,6 +514,9 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
                 stacklevel=2,
             )
         self._after_fit()
+        # fit starts over: partial_fit's running statistics begin again.
+        self._running_stats_ = None
+        self.n_batch_iter_ = 0
         return self
 
     # --------------------------------------------------------- online EM
@@ -559,7 +561,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         """
         _online.check_schedule(self)
         if not hasattr(self, "converged_"):
-            self._fit(X, y)  # resets the running statistics
+            self._fit(X, y)
             # The first chunk's statistics at the fitted parameters start the
             # running average.
             Z = self._fitted_rows(X, y)
@@ -594,11 +596,6 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         self.lower_bound_ = float(log_norm.mean())
         self._after_fit()
         return self
-
-    def _reset_online(self) -> None:
-        """Forget the running statistics of :meth:`partial_fit` (``fit`` starts over)."""
-        self._running_stats_ = None
-        self.n_batch_iter_ = 0
 
     def _after_fit(self) -> None:
         """Precompute the GMR terms for the fitted split (inputs X, outputs y)."""
