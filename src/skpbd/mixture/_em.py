@@ -31,7 +31,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .. import _gauss, _gmr
+from .. import _gauss, _gmr, _parallel
 from .._numeric import logsumexp_rows, shifted_exp
 from .._output import lean_transform
 from .._validation import (
@@ -241,6 +241,10 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
     def _add_stats(self, a, b):
         """Statistics of the union of two sets of samples (default: same chart)."""
         return _stats.add(a, b)
+
+    def _threads(self) -> int:
+        """Threads for the blocked E-step and scoring (``n_jobs``)."""
+        return _parallel.n_threads(getattr(self, "n_jobs", 1))
 
     def _em_step(self, data) -> float:
         """One EM iteration on in-memory data; the E-step's mean log-likelihood."""

@@ -294,15 +294,17 @@ default='kmeans'
 
     def _weighted_log_prob(self, data):
         """``log pi_k + log N(z | mu_k, Sigma_k)``, (N, K) (eq. 2.0.5)."""
-        return _estep.weighted_log_prob(data, *self._components())
+        return _estep.weighted_log_prob(
+            data, *self._components(), threads=self._threads()
+        )
 
     def _log_likelihood(self, data) -> np.ndarray:
         """``log p(z)`` (eq. 2.0.2), (N,)."""
-        return _estep.log_likelihood(data, *self._components())
+        return _estep.log_likelihood(data, *self._components(), threads=self._threads())
 
     def _e_step(self, data) -> tuple[np.ndarray, np.ndarray]:
         """Log-normalizer (N,) and responsibilities (N, K) (eq. 2.0.5)."""
-        return _estep.e_step(data, *self._components())
+        return _estep.e_step(data, *self._components(), threads=self._threads())
 
     def _n_parameters(self) -> int:
         k, d = self.n_components, self._n_joint

@@ -472,15 +472,17 @@ default='time'
 
     def _weighted_log_prob(self, data):
         """``log pi_k + sum_j log N(z^(j) | mu_k^(j), Sigma_k^(j))``, (N, K)."""
-        return _estep.weighted_log_prob(data, *self._components())
+        return _estep.weighted_log_prob(
+            data, *self._components(), threads=self._threads()
+        )
 
     def _e_step(self, data) -> tuple[np.ndarray, np.ndarray]:
         """Log-normalizer (N,) and responsibilities (N, K) (eq. 6.0.1)."""
-        return _estep.e_step(data, *self._components())
+        return _estep.e_step(data, *self._components(), threads=self._threads())
 
     def _log_likelihood(self, data) -> np.ndarray:
         """``log p(z)`` per sample (eq. 6.0.1), (N,)."""
-        return _estep.log_likelihood(data, *self._components())
+        return _estep.log_likelihood(data, *self._components(), threads=self._threads())
 
     def _n_parameters(self) -> int:
         """``K - 1`` weights and, per component and frame, a mean and a full
@@ -499,6 +501,9 @@ default='time'
         self.weights_ = state["weights_"]
         self.means_ = state["means_"]
         self._set_covariances(state["covariances_"])
+
+    def _prediction_state(self) -> None:
+        """What prediction derives from the parameters (after fit, partial_fit)."""
         self.precisions_cholesky_ = np.ascontiguousarray(self.precisions_cholesky_)
         with np.errstate(divide="ignore"):
             self._log_weights_ = np.log(self.weights_)
@@ -563,7 +568,9 @@ default='time'
         )
 
     def _after_fit(self) -> None:
-        """The engine's GMR terms serve ``frames=None``, i.e. one-frame models."""
+        """The prediction state; the engine's GMR terms serve ``frames=None``, i.e.
+        one-frame models."""
+        self._prediction_state()
         if self.n_frames_ == 1:
             super()._after_fit()
 

@@ -1,0 +1,61 @@
+"""Threaded E-step: identical results for any number of threads."""
+
+import os
+
+import numpy as np
+import pytest
+from sklearn.exceptions import ConvergenceWarning
+
+from skpbd import GMM, TPGMM
+from skpbd._parallel import MIN_PARALLEL_BLOCKS, n_threads
+from skpbd.datasets import make_tp_demonstrations
+from skpbd.frames import project
+
+pytestmark = pytest.mark.filterwarnings("ignore", category=ConvergenceWarning)
+
+
+@pytest.mark.parametrize("covariance_type", ["full", "diag"])
+def test_fit_and_scores_do_not_depend_on_the_thread_count(covariance_type):
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(60_000, 3)) + rng.integers(0, 4, (60_000, 1)) * 3.0
+    fits = [
+        GMM(
+            6,
+            covariance_type=covariance_type,
+            random_state=0,
+            max_iter=5,
+            tol=0,
+            n_jobs=n_jobs,
+        ).fit(X)
+        for n_jobs in (1, 2, 3)
+    ]
+    data = fits[0]._em_data(X)
+    assert data.n_samples // fits[0]._threads() >= 1
+    for other in fits[1:]:
+        np.testing.assert_array_equal(other.lower_bounds_, fits[0].lower_bounds_)
+        np.testing.assert_array_equal(other.means_, fits[0].means_)
+        np.testing.assert_array_equal(other.score_samples(X), fits[0].score_samples(X))
+
+
+def test_tpgmm_scores_do_not_depend_on_the_thread_count():
+    data = make_tp_demonstrations(n_demos=40, n_steps=500, random_state=0)
+    local = project(data.y, data.frames)
+    one = TPGMM(5, random_state=0, max_iter=3, tol=0, n_jobs=1).fit(data.X, local)
+    two = TPGMM(5, random_state=0, max_iter=3, tol=0, n_jobs=2).fit(data.X, local)
+    np.testing.assert_array_equal(one.means_, two.means_)
+    np.testing.assert_array_equal(
+        one.score_samples(data.X, local), two.score_samples(data.X, local)
+    )
+
+
+def test_thread_counts():
+    cores = os.cpu_count() or 1
+    assert n_threads(3) == 3
+    assert n_threads(-1) == cores
+    assert n_threads(-2) == max(1, cores - 1)
+    assert n_threads(None) >= 1
+    assert MIN_PARALLEL_BLOCKS >= 2
+    with pytest.raises(ValueError, match="n_jobs"):
+        n_threads(0)
+    with pytest.raises(ValueError, match="n_jobs"):
+        GMM(2, n_jobs=0).fit(np.random.default_rng(0).normal(size=(10, 2)))
