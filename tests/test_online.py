@@ -160,12 +160,6 @@ def test_wrapped_stream_across_the_wrap():
     assert batch.score(held_out) - online.score(held_out) < 0.02
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="goal not met yet: one E-step per new demonstration under a model fitted "
-    "to few situations (overconfident frames) assigns it to few components; measured "
-    "1.55x the batch error (goal 1.25x)",
-)
 def test_tpgmm_one_demonstration_at_a_time():
     """Fed one demonstration per call, TPGMM reproduces new situations within
     1.25x the error of a batch fit on all of them."""
@@ -175,7 +169,7 @@ def test_tpgmm_one_demonstration_at_a_time():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         batch = TPGMM(5, random_state=0).fit(data.X, local)
-        online = TPGMM(5, random_state=0, learning_decay=1.0, learning_offset=1.0)
+        online = TPGMM(5, random_state=0)
         for n in range(8):
             rows = slice(100 * n, 100 * (n + 1))
             online.partial_fit(data.X[rows], local[rows])

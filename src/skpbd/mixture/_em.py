@@ -534,7 +534,11 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         learning_offset) ** -learning_decay, forgetting)`` (Cappé & Moulines,
         2009; Neal & Hinton, 1998), then runs the M-step on them. Nothing but
         the statistics (O(K D^2)) is kept between calls, so a stream of any length
-        fits in memory. :meth:`fit` starts over.
+        fits in memory. :meth:`fit` starts over. For a model with inputs (fitted
+        with ``y``), a chunk is first assigned to the components by its inputs
+        (``h_k(x)``, eq. 3.0.5) and the E-step is taken at the parameters that
+        assignment gives: a new demonstration in a new situation is then not
+        handed to the few widest components of a model that saw few situations.
 
         Parameters
         ----------
@@ -583,17 +587,29 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
             )
         Z = self._fitted_rows(X, y)
         data = self._em_data(Z)
-        log_norm, resp = self._e_step(data)
-        chunk = _online.per_sample(self._stats_from_resp(data, resp), Z.shape[0])
         t = getattr(self, "n_batch_iter_", 0)
-        running = getattr(self, "_running_stats_", None)
-        if running is None:  # after fit: the chunk is the whole history
-            running = chunk
-        else:
-            rho = _online.step_size(self, t)
-            running = self._add_stats(
-                _stats.scale(running, 1.0 - rho), _stats.scale(chunk, rho)
+        previous = getattr(self, "_running_stats_", None)
+        rho = 1.0 if previous is None else _online.step_size(self, t)
+
+        def update(resp):
+            chunk = _online.per_sample(self._stats_from_resp(data, resp), len(Z))
+            if previous is None:  # after fit: the chunk is the whole history
+                return chunk
+            return self._add_stats(
+                _stats.scale(previous, 1.0 - rho), _stats.scale(chunk, rho)
             )
+
+        input_resp = self._input_resp(Z[:, : self.n_features_in_])
+        log_norm, resp = self._e_step(data)
+        if input_resp is not None:
+            # A chunk unlike what the model has seen (a new situation of a TP
+            # skill, say) is scored by the narrow components of few earlier
+            # chunks: the plain E-step hands all its samples to the widest few.
+            # Its inputs (time, for a skill) assign it reliably: update with
+            # those first, then take the E-step at the updated parameters.
+            self._m_step_from_stats(update(input_resp))
+            _, resp = self._e_step(data)
+        running = update(resp)
         self._m_step_from_stats(running)
         self._running_stats_ = running
         self.n_batch_iter_ = t + 1
@@ -618,6 +634,14 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
             mean, cov = _gmr.moments_row(self._gmr_row_terms_, X[0])
             return mean[None], cov[None]
         return _gmr.moments_batch(self._gmr_row_terms_, X, return_cov)
+
+    def _input_resp(self, X) -> np.ndarray | None:
+        """Responsibilities of a chunk from its inputs alone, for partial_fit.
+
+        ``h_k(x)`` (eq. 3.0.5) for a model fitted with outputs; None for a density
+        model (then partial_fit starts from the plain E-step).
+        """
+        return self._input_posterior(X) if self.n_outputs_ else None
 
     def _input_posterior(self, X) -> np.ndarray:
         """GMR input weights ``h_i(x)`` (eq. 3.0.5), (N, K)."""

@@ -65,12 +65,14 @@ default='kmeans'
         change and the elapsed time every ``verbose_interval`` iterations.
     verbose_interval : int, default=10
         Iterations between two printed lines.
-    learning_decay : float, default=0.6
+    learning_decay : float, default=1.0
         ``kappa`` in (0.5, 1] of the step sizes ``rho_t = (t + learning_offset)
-        ** -kappa`` of :meth:`partial_fit` (stepwise EM): larger forgets the first
-        chunks more slowly; 1 with ``learning_offset=1`` weighs every chunk
-        equally.
-    learning_offset : float, default=2.0
+        ** -kappa`` of :meth:`partial_fit` (stepwise EM). The defaults (1 and 1)
+        weigh every chunk equally: the running statistic is the mean of the
+        chunks' statistics, best for a few demonstrations given one at a time;
+        a smaller ``kappa`` (0.6-0.8) forgets the first chunks, computed with
+        early parameters, faster on a long stream.
+    learning_offset : float, default=1.0
         ``t0 >= 1`` of the step sizes: larger makes the first steps smaller.
     forgetting : float, default=0.0
         Floor in [0, 1) on the step size of :meth:`partial_fit`: with a floor
@@ -135,8 +137,8 @@ default='kmeans'
         warm_start=False,
         verbose=0,
         verbose_interval=10,
-        learning_decay=0.6,
-        learning_offset=2.0,
+        learning_decay=1.0,
+        learning_offset=1.0,
         forgetting=0.0,
         n_jobs=None,
     ):

@@ -54,7 +54,7 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr
-from .._numeric import EXP_FLOOR, logsumexp_rows
+from .._numeric import EXP_FLOOR, logsumexp_rows, shifted_exp
 from .._validation import check_array_finite, check_real, fast_rows
 from ..frames import _check_and_invert
 from . import _estep, _stats
@@ -235,12 +235,14 @@ default='time'
         final lower bound, convergence, time); 2 also prints the lower bound, its
         change and the elapsed time every ``verbose_interval`` iterations.
     verbose_interval : int, default=10
-    learning_decay : float, default=0.6
+    learning_decay : float, default=1.0
         ``kappa`` in (0.5, 1] of the step sizes ``rho_t = (t + learning_offset)
-        ** -kappa`` of :meth:`partial_fit` (stepwise EM): larger forgets the first
-        chunks more slowly; 1 with ``learning_offset=1`` weighs every chunk
-        equally.
-    learning_offset : float, default=2.0
+        ** -kappa`` of :meth:`partial_fit` (stepwise EM). The defaults (1 and 1)
+        weigh every chunk equally: the running statistic is the mean of the
+        chunks' statistics, best for a few demonstrations given one at a time;
+        a smaller ``kappa`` (0.6-0.8) forgets the first chunks, computed with
+        early parameters, faster on a long stream.
+    learning_offset : float, default=1.0
         ``t0 >= 1`` of the step sizes: larger makes the first steps smaller.
     forgetting : float, default=0.0
         Floor in [0, 1) on the step size of :meth:`partial_fit`: with a floor
@@ -310,8 +312,8 @@ default='time'
         warm_start=False,
         verbose=0,
         verbose_interval=10,
-        learning_decay=0.6,
-        learning_offset=2.0,
+        learning_decay=1.0,
+        learning_offset=1.0,
         forgetting=0.0,
         n_jobs=None,
     ):
@@ -899,6 +901,17 @@ default='time'
         """``log sum_k pi_k prod_j N(x | mu_k^(j),I, Sigma_k^(j),II)``, (N,)."""
         if self.n_frames_ == 1:
             return super()._input_log_marginal(X)
+        return logsumexp_rows(self._input_log_joint(X))
+
+    def _input_resp(self, X) -> np.ndarray:
+        """``h_k(x)`` of the frames' input marginals (eq. 3.0.5, 6.0.1), (N, K)."""
+        if self.n_frames_ == 1:
+            return super()._input_resp(X)
+        e, total, _ = shifted_exp(self._input_log_joint(X))
+        return e / total[:, None]
+
+    def _input_log_joint(self, X) -> np.ndarray:
+        """``log pi_k + sum_j log N(x | mu_k^(j),I, Sigma_k^(j),II)``, (N, K)."""
         q = self.n_features_in_
         mean = self.means_[:, :, :q]  # (K, P, q)
         chol = _gauss.cholesky(self.covariances_[:, :, :q, :q])
@@ -906,7 +919,7 @@ default='time'
         log_det = _gauss.log_det_from_cholesky(chol)  # (K, P)
         z = np.einsum("kpij,nkpj->nkpi", inv_l, X[:, None, None, :] - mean)
         log_n = -0.5 * ((z**2).sum(-1) + log_det + q * _gauss.LOG_2PI)  # (N, K, P)
-        return logsumexp_rows(self._log_weights_ + log_n.sum(axis=-1))
+        return self._log_weights_ + log_n.sum(axis=-1)
 
     def condition(
         self, X_in, in_features, out_features=None, frames=None

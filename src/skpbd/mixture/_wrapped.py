@@ -139,8 +139,8 @@ n_outputs_
         warm_start=False,
         verbose=0,
         verbose_interval=10,
-        learning_decay=0.6,
-        learning_offset=2.0,
+        learning_decay=1.0,
+        learning_offset=1.0,
         forgetting=0.0,
         n_jobs=None,
     ):
@@ -344,6 +344,10 @@ n_outputs_
             mean, cov = gmr_moments_row(self._wrapped_terms_, X[0])
             return mean[None], cov[None]
         return gmr_moments(self._wrapped_terms_, X, return_cov)
+
+    def _input_resp(self, X):
+        """None with periodic columns: the lattice E-step starts partial_fit."""
+        return None if self._periodic else super()._input_resp(X)
 
     def _input_posterior(self, X) -> np.ndarray:
         """Posterior of each component given x, summed over the lattice."""
