@@ -54,7 +54,7 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr
-from .._numeric import EXP_FLOOR, logsumexp_rows
+from .._numeric import EXP_FLOOR, logsumexp_rows, shifted_exp
 from .._validation import check_array_finite, check_real, fast_rows
 from ..frames import _check_and_invert
 from . import _estep, _stats
@@ -235,6 +235,25 @@ default='time'
         final lower bound, convergence, time); 2 also prints the lower bound, its
         change and the elapsed time every ``verbose_interval`` iterations.
     verbose_interval : int, default=10
+    learning_decay : float, default=1.0
+        ``kappa`` in (0.5, 1] of the step sizes ``rho_t = (t + learning_offset)
+        ** -kappa`` of :meth:`partial_fit` (stepwise EM). The defaults (1 and 1)
+        weigh every chunk equally: the running statistic is the mean of the
+        chunks' statistics, best for a few demonstrations given one at a time;
+        a smaller ``kappa`` (0.6-0.8) forgets the first chunks, computed with
+        early parameters, faster on a long stream.
+    learning_offset : float, default=1.0
+        ``t0 >= 1`` of the step sizes: larger makes the first steps smaller.
+    forgetting : float, default=0.0
+        Floor in [0, 1) on the step size of :meth:`partial_fit`: with a floor
+        ``f > 0`` old chunks lose weight by at least ``(1 - f)`` per chunk, so the
+        model tracks a skill that drifts.
+    n_jobs : int or None, default=None
+        Threads of the E-step (and of ``score_samples``): blocks of samples run in
+        parallel, each on one core with BLAS limited to one thread, and the
+        results do not depend on the count. ``None`` uses as many threads as the
+        BLAS library is allowed (by default every core; ``threadpoolctl`` limits
+        apply); ``-1`` every core.
 
     Attributes
     ----------
@@ -293,6 +312,10 @@ default='time'
         warm_start=False,
         verbose=0,
         verbose_interval=10,
+        learning_decay=1.0,
+        learning_offset=1.0,
+        forgetting=0.0,
+        n_jobs=None,
     ):
         self.n_components = n_components
         self.reg_covar = reg_covar
@@ -309,6 +332,10 @@ default='time'
         self.warm_start = warm_start
         self.verbose = verbose
         self.verbose_interval = verbose_interval
+        self.learning_decay = learning_decay
+        self.learning_offset = learning_offset
+        self.forgetting = forgetting
+        self.n_jobs = n_jobs
 
     # ------------------------------------------------------------ data hooks
     def _fit_data(self, X, y):
@@ -406,10 +433,13 @@ default='time'
             self.precisions_init, "precisions_init", self._means_shape() + (dj,)
         )
 
-    def _m_step(self, data, resp):
-        """M-step, eq. 6.0.2-6.0.4, from the per-frame weighted statistics, then
-        regularization (eq. 2.1.1-2.1.2); the frames share the responsibilities."""
-        stats = _stats.accumulate(data, resp)
+    def _stats_from_resp(self, data, resp) -> _stats.MomentStats:
+        """Per-frame weighted statistics; the frames share the responsibilities."""
+        return _stats.accumulate(data, resp)
+
+    def _m_step_from_stats(self, stats: _stats.MomentStats) -> None:
+        """M-step, eq. 6.0.2-6.0.4, from the per-frame statistics, then
+        regularization (eq. 2.1.1-2.1.2)."""
         weights, means, cov = _stats.m_step(
             stats, "full", self.reg_covar, self.eigenvalue_floor
         )
@@ -444,15 +474,17 @@ default='time'
 
     def _weighted_log_prob(self, data):
         """``log pi_k + sum_j log N(z^(j) | mu_k^(j), Sigma_k^(j))``, (N, K)."""
-        return _estep.weighted_log_prob(data, *self._components())
+        return _estep.weighted_log_prob(
+            data, *self._components(), threads=self._threads()
+        )
 
     def _e_step(self, data) -> tuple[np.ndarray, np.ndarray]:
         """Log-normalizer (N,) and responsibilities (N, K) (eq. 6.0.1)."""
-        return _estep.e_step(data, *self._components())
+        return _estep.e_step(data, *self._components(), threads=self._threads())
 
     def _log_likelihood(self, data) -> np.ndarray:
         """``log p(z)`` per sample (eq. 6.0.1), (N,)."""
-        return _estep.log_likelihood(data, *self._components())
+        return _estep.log_likelihood(data, *self._components(), threads=self._threads())
 
     def _n_parameters(self) -> int:
         """``K - 1`` weights and, per component and frame, a mean and a full
@@ -471,6 +503,9 @@ default='time'
         self.weights_ = state["weights_"]
         self.means_ = state["means_"]
         self._set_covariances(state["covariances_"])
+
+    def _prediction_state(self) -> None:
+        """What prediction derives from the parameters (after fit, partial_fit)."""
         self.precisions_cholesky_ = np.ascontiguousarray(self.precisions_cholesky_)
         with np.errstate(divide="ignore"):
             self._log_weights_ = np.log(self.weights_)
@@ -535,7 +570,9 @@ default='time'
         )
 
     def _after_fit(self) -> None:
-        """The engine's GMR terms serve ``frames=None``, i.e. one-frame models."""
+        """The prediction state; the engine's GMR terms serve ``frames=None``, i.e.
+        one-frame models."""
+        self._prediction_state()
         if self.n_frames_ == 1:
             super()._after_fit()
 
@@ -864,6 +901,17 @@ default='time'
         """``log sum_k pi_k prod_j N(x | mu_k^(j),I, Sigma_k^(j),II)``, (N,)."""
         if self.n_frames_ == 1:
             return super()._input_log_marginal(X)
+        return logsumexp_rows(self._input_log_joint(X))
+
+    def _input_resp(self, X) -> np.ndarray:
+        """``h_k(x)`` of the frames' input marginals (eq. 3.0.5, 6.0.1), (N, K)."""
+        if self.n_frames_ == 1:
+            return super()._input_resp(X)
+        e, total, _ = shifted_exp(self._input_log_joint(X))
+        return e / total[:, None]
+
+    def _input_log_joint(self, X) -> np.ndarray:
+        """``log pi_k + sum_j log N(x | mu_k^(j),I, Sigma_k^(j),II)``, (N, K)."""
         q = self.n_features_in_
         mean = self.means_[:, :, :q]  # (K, P, q)
         chol = _gauss.cholesky(self.covariances_[:, :, :q, :q])
@@ -871,7 +919,7 @@ default='time'
         log_det = _gauss.log_det_from_cholesky(chol)  # (K, P)
         z = np.einsum("kpij,nkpj->nkpi", inv_l, X[:, None, None, :] - mean)
         log_n = -0.5 * ((z**2).sum(-1) + log_det + q * _gauss.LOG_2PI)  # (N, K, P)
-        return logsumexp_rows(self._log_weights_ + log_n.sum(axis=-1))
+        return self._log_weights_ + log_n.sum(axis=-1)
 
     def condition(
         self, X_in, in_features, out_features=None, frames=None
