@@ -7,13 +7,14 @@ from scipy import linalg
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from .._doc_link import DocLinkMixin
 from .._validation import fast_rows
 from ._checks import as_real_array, cost_matrix, leading_feature_names, spd_cholesky
 
 __all__ = ["AttractorTransformer"]
 
 
-class AttractorTransformer(TransformerMixin, BaseEstimator):
+class AttractorTransformer(DocLinkMixin, TransformerMixin, BaseEstimator):
     """Map rows ``[x, x', x'']`` to the virtual attractor ``x_hat`` (eq. 4.0.3).
 
     ``x_hat = [I, Kp^{-1} Kv, Kp^{-1}] [x; x'; x'']``: the path that a

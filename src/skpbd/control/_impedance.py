@@ -17,6 +17,7 @@ from scipy.linalg import lapack
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from .._doc_link import DocLinkMixin
 from .._validation import check_choice, check_real, fast_rows
 from ._checks import (
     EPS,
@@ -68,7 +69,7 @@ def _n_dims_from_width(width: int) -> int:
     return d
 
 
-class LQRImpedance(TransformerMixin, BaseEstimator):
+class LQRImpedance(DocLinkMixin, TransformerMixin, BaseEstimator):
     """Minimal-intervention stiffness and damping from GMR means and covariances.
 
     Each input row ``[mu_t, vec(Sigma_t)]`` (``D + D**2`` columns, ``vec``

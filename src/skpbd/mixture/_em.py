@@ -29,6 +29,7 @@ from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr
+from .._doc_link import DocLinkMixin
 from .._numeric import logsumexp_rows, shifted_exp
 from .._output import lean_transform
 from .._validation import (
@@ -66,7 +67,7 @@ class ConditionalMixture(NamedTuple):
     covariance: np.ndarray
 
 
-class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
+class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
     """Base class of the skpbd mixtures: the EM engine and GMR.
 
     Not meant to be instantiated; see :class:`skpbd.mixture.GMM`.
