@@ -54,6 +54,10 @@ numpydoc_class_members_toctree = False
 numpydoc_xref_param_type = False
 numpydoc_validation_checks = {"PR01", "RT01"}
 numpydoc_validation_exclude = {
+    # Named tuples returned by functions: their fields are documented as
+    # Attributes, and nobody constructs them (no Parameters to document).
+    r"^skpbd\.control\.(ImpedanceGains|Trajectory|FiniteHorizonSolution)$",
+    r"^skpbd\.mixture\.ConditionalMixture$",
     r"\.__init__$",
     r"\._[a-z]",  # private helpers
     r"\.(count|index)$",  # tuple methods inherited by NamedTuple results

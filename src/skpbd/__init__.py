@@ -5,6 +5,12 @@ minimal-intervention control (:mod:`skpbd.control`), task frames
 (:mod:`skpbd.frames`), DTW (:mod:`skpbd.alignment`), synthetic demonstrations
 (:mod:`skpbd.datasets`), BIC/AIC scorers (:mod:`skpbd.model_selection`) and
 optional matplotlib helpers (:mod:`skpbd.plotting`).
+
+The models are those of the technical report: Sylvain Calinon, *A Programming by
+Demonstration Model combining Statistics, Dynamical Systems and Optimal Control*,
+technical report accompanying the PbDlib source codes,
+http://programming-by-demonstration.org/lib/ (undated; its most recent references
+are from 2014). Comments in the code cite its equation numbers.
 """
 
 from .control import AttractorTransformer, LQRImpedance

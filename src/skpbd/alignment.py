@@ -138,6 +138,14 @@ def dtw_path(
     ValueError
         On bad shapes or values, an unknown metric, a negative band, or a band too
         narrow to connect the two ends.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.alignment import dtw_path
+    >>> path, cost = dtw_path([0.0, 1.0, 2.0], [0.0, 0.0, 1.0, 2.0])
+    >>> path.tolist(), float(cost)
+    ([[0, 0], [0, 1], [1, 2], [2, 3]], 0.0)
     """
     x = _check_trajectory(x, "x")
     y = _check_trajectory(y, "y")
@@ -198,6 +206,18 @@ def dtw_align(
     paths : list of ndarray of shape (L_n, 2)
         Only when ``return_paths``: pairs ``(i, j)`` of demonstration ``n`` and
         reference samples.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.alignment import dtw_align
+    >>> t = np.linspace(0.0, 1.0, 50)
+    >>> slow, fast = np.sin(np.pi * t), np.sin(np.pi * t ** 2)
+    >>> aligned = dtw_align([slow, fast])
+    >>> aligned.shape
+    (2, 50, 1)
+    >>> bool(np.abs(aligned[1] - aligned[0]).max() < np.abs(fast - slow).max())
+    True
     """
     if isinstance(demos, np.ndarray) and demos.ndim == 2:
         raise ValueError(

@@ -128,6 +128,17 @@ def check_frames(
         On a wrong shape, a count that does not match, a non-finite entry, a last
         row other than ``[0, ..., 0, 1]`` or a singular ``A``; the message names the
         sample and frame at fault.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.frames import check_frames
+    >>> check_frames(np.eye(3)[None], n_frames=1).shape
+    (1, 3, 3)
+    >>> check_frames(np.zeros((1, 3, 3)))
+    Traceback (most recent call last):
+        ...
+    ValueError: ...
     """
     frames, _ = _check_and_invert(
         frames, n_samples=n_samples, n_frames=n_frames, n_dims=n_dims, name=name
@@ -244,6 +255,15 @@ def from_affine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ------
     ValueError
         If the shapes do not fit, an entry is not finite or an ``A`` is singular.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.frames import from_affine
+    >>> from_affine(np.eye(2), [1.0, 2.0])
+    array([[1., 0., 1.],
+           [0., 1., 2.],
+           [0., 0., 1.]])
     """
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
@@ -283,6 +303,16 @@ def rotation_2d(angle: np.ndarray | float) -> np.ndarray:
     Returns
     -------
     ndarray of shape (..., 2, 2)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.frames import rotation_2d
+    >>> rotation_2d(np.pi / 2).round(12)
+    array([[ 0., -1.],
+           [ 1.,  0.]])
+    >>> rotation_2d([0.0, np.pi]).shape
+    (2, 2, 2)
     """
     angle = np.asarray(angle, dtype=float)
     c, s = np.cos(angle), np.sin(angle)
@@ -309,6 +339,14 @@ def from_rotation(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     ValueError
         If a matrix is not a rotation (orthonormal with determinant +1, to 1e-8);
         use :func:`from_affine` for scaled or sheared frames.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.frames import from_rotation, rotation_2d
+    >>> frame = from_rotation(rotation_2d(np.pi / 2), [1.0, 0.0])
+    >>> (frame @ [1.0, 0.0, 1.0]).round(12)  # the point (1, 0) rotated, then moved
+    array([1., 1., 1.])
     """
     rotation = np.asarray(rotation, dtype=float)
     translation = np.asarray(translation, dtype=float)
@@ -338,7 +376,26 @@ def from_rotation(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
 
 
 def affine_parts(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Split homogeneous frames into ``A (..., D, D)`` and ``b (..., D)`` (views)."""
+    """Split homogeneous frames into ``A (..., D, D)`` and ``b (..., D)`` (views).
+
+    Parameters
+    ----------
+    frames : array-like of shape (..., D+1, D+1)
+        Homogeneous transforms ``[[A, b], [0, 1]]``.
+
+    Returns
+    -------
+    a : ndarray of shape (..., D, D)
+    b : ndarray of shape (..., D)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.frames import affine_parts, from_affine
+    >>> a, b = affine_parts(from_affine(2.0 * np.eye(2), [1.0, -1.0]))
+    >>> a.tolist(), b.tolist()
+    ([[2.0, 0.0], [0.0, 2.0]], [1.0, -1.0])
+    """
     frames = np.asarray(frames, dtype=float)
     d = frames.shape[-1] - 1
     return frames[..., :d, :d], frames[..., :d, d]
@@ -355,6 +412,16 @@ def invert(frames: np.ndarray) -> np.ndarray:
     -------
     ndarray of the same shape
         The frame of the global coordinate system seen from each frame.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.frames import from_affine, invert
+    >>> frame = from_affine([[2.0, 0.0], [0.0, 4.0]], [1.0, 1.0])
+    >>> invert(frame[None])[0]
+    array([[ 0.5 ,  0.  , -0.5 ],
+           [ 0.  ,  0.25, -0.25],
+           [ 0.  ,  0.  ,  1.  ]])
     """
     frames, inv = _check_and_invert(frames)
     d = frames.shape[-1] - 1
@@ -387,6 +454,16 @@ def project(y: np.ndarray, frames: np.ndarray) -> np.ndarray:
     Y : ndarray of shape (N, P, D)
         Local coordinates of each point in each frame (the report's third-order
         tensor, sample-major).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.frames import from_affine, project
+    >>> frames = np.stack([from_affine(np.eye(2), [0.0, 0.0]),
+    ...                    from_affine(2.0 * np.eye(2), [1.0, 1.0])])
+    >>> project(np.array([[3.0, 1.0]]), frames)  # (N, P, D)
+    array([[[3., 1.],
+            [1., 0.]]])
     """
     y = _check_points(y, "y", 2)
     frames, inv = _check_and_invert(frames, n_samples=y.shape[0], n_dims=y.shape[1])
@@ -409,6 +486,16 @@ def unproject(y_local: np.ndarray, frames: np.ndarray) -> np.ndarray:
     ndarray of shape (N, P, D)
         The global point each local observation stands for. For ``Y =
         project(y, frames)`` every ``[:, p]`` slice equals ``y``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.frames import from_affine, project, unproject
+    >>> frames = np.stack([from_affine(2.0 * np.eye(2), [1.0, 1.0])])
+    >>> y = np.array([[3.0, 1.0], [0.0, 5.0]])
+    >>> unproject(project(y, frames), frames)[:, 0]
+    array([[3., 1.],
+           [0., 5.]])
     """
     y_local = _check_points(y_local, "y_local", 3)
     frames = check_frames(

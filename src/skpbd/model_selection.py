@@ -47,6 +47,20 @@ def bic_scorer(estimator, X, y=None) -> float:
     Returns
     -------
     float
+
+    Examples
+    --------
+    >>> from sklearn.model_selection import GridSearchCV
+    >>> from skpbd import GMM, bic_scorer
+    >>> from skpbd.datasets import make_demonstrations
+    >>> t, y, _ = make_demonstrations(n_demos=4, n_steps=100, random_state=0)
+    >>> search = GridSearchCV(GMM(init_params="time", random_state=0),
+    ...                       {"n_components": [2, 4, 6]}, scoring=bic_scorer, cv=2)
+    >>> search.fit(t[:, None], y).best_params_["n_components"] in (2, 4, 6)
+    True
+    >>> gmm = GMM(4, random_state=0).fit(t[:, None], y)
+    >>> bool(bic_scorer(gmm, t[:, None], y) == -gmm.bic(t[:, None], y))
+    True
     """
     return _negated(estimator, X, y, "bic")
 
@@ -63,5 +77,14 @@ def aic_scorer(estimator, X, y=None) -> float:
     Returns
     -------
     float
+
+    Examples
+    --------
+    >>> from skpbd import GMM, aic_scorer
+    >>> from skpbd.datasets import make_demonstrations
+    >>> t, y, _ = make_demonstrations(n_demos=4, n_steps=100, random_state=0)
+    >>> gmm = GMM(4, random_state=0).fit(t[:, None], y)
+    >>> bool(aic_scorer(gmm, t[:, None], y) == -gmm.aic(t[:, None], y))
+    True
     """
     return _negated(estimator, X, y, "aic")

@@ -178,6 +178,16 @@ def ellipse_points(
     Returns
     -------
     ndarray of shape (K, n_points, 2), or (n_points, 2) for a single ellipse.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.plotting import ellipse_points
+    >>> pts = ellipse_points([0.0, 0.0], np.diag([4.0, 1.0]), n_std=1.0)
+    >>> pts.shape
+    (64, 2)
+    >>> bool(np.allclose((pts[:, 0] / 2) ** 2 + pts[:, 1] ** 2, 1.0))  # half-axes 2, 1
+    True
     """
     c, m = _check_points_matrices(centers, matrices, "centers", "matrices")
     single = np.ndim(centers) == 1
@@ -293,6 +303,19 @@ def plot_ellipses(
     list of matplotlib.patches.Ellipse
         ``width`` and ``height`` are the full axis lengths, ``angle`` (degrees)
         that of the first (minor) axis.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import matplotlib.pyplot as plt
+    >>> from skpbd.plotting import plot_ellipses
+    >>> fig, ax = plt.subplots()
+    >>> centers = [[0.0, 0.0], [3.0, 1.0]]
+    >>> patches = plot_ellipses(centers, [np.eye(2), np.diag([4.0, 1.0])], 2.0, ax=ax)
+    >>> # full axes 2 n_std sqrt(eigenvalues)
+    >>> len(patches), float(patches[1].width), float(patches[1].height)
+    (2, 4.0, 8.0)
+    >>> plt.close(fig)
     """
     c, m = _check_points_matrices(centers, matrices, "centers", "matrices")
     if c.shape[1] != 2:
@@ -344,6 +367,19 @@ def plot_gaussians(
     Returns
     -------
     list of matplotlib.patches.Ellipse
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import matplotlib.pyplot as plt
+    >>> from skpbd.plotting import plot_gaussians
+    >>> means = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]])
+    >>> covs = np.stack([np.eye(3), np.diag([1.0, 4.0, 9.0])])
+    >>> fig, ax = plt.subplots()
+    >>> patches = plot_gaussians(means, covs, dims=(1, 2), ax=ax)  # columns 1 and 2
+    >>> len(patches)
+    2
+    >>> plt.close(fig)
     """
     mu, cov = _check_points_matrices(means, covariances, "means", "covariances")
     idx = _check_dims(dims, mu.shape[1])
@@ -410,6 +446,19 @@ def plot_mixture(
     ------
     sklearn.exceptions.NotFittedError
         If ``estimator`` has no ``means_`` or ``covariances_``.
+
+    Examples
+    --------
+    >>> import matplotlib.pyplot as plt
+    >>> from skpbd import GMM
+    >>> from skpbd.datasets import make_demonstrations
+    >>> from skpbd.plotting import plot_mixture
+    >>> t, y, _ = make_demonstrations(n_demos=3, n_steps=50, random_state=0)
+    >>> gmm = GMM(4, init_params="time", random_state=0).fit(t[:, None], y)
+    >>> fig, ax = plt.subplots()
+    >>> len(plot_mixture(gmm, dims=(0, 1), ax=ax))  # (t, x1) of the 4 components
+    4
+    >>> plt.close(fig)
     """
     from sklearn.utils.validation import check_is_fitted
 
@@ -481,6 +530,19 @@ def plot_flow_tube(
         The mean.
     band : matplotlib.collections.PolyCollection
         The filled band between ``mean - n_std * std`` and ``mean + n_std * std``.
+
+    Examples
+    --------
+    >>> import matplotlib.pyplot as plt
+    >>> from skpbd import GMM
+    >>> from skpbd.datasets import make_demonstrations
+    >>> from skpbd.plotting import plot_flow_tube
+    >>> t, y, _ = make_demonstrations(n_demos=3, n_steps=50, random_state=0)
+    >>> gmm = GMM(4, init_params="time", random_state=0).fit(t[:, None], y)
+    >>> mean, cov = gmm.predict(t[:50, None], return_cov=True)
+    >>> fig, ax = plt.subplots()
+    >>> artists = plot_flow_tube(t[:50], mean, cov, dim=0, n_std=2.0, ax=ax)
+    >>> plt.close(fig)
     """
     tt = _as_finite(t, "t")
     if tt.ndim != 1:
@@ -556,6 +618,19 @@ def plot_flow_tube_2d(
     tube : matplotlib.patches.PathPatch
         The union of the ellipses; ``tube.get_path().vertices`` holds N blocks of
         ``n_points`` points on the ellipses (plus each block's closing vertex).
+
+    Examples
+    --------
+    >>> import matplotlib.pyplot as plt
+    >>> from skpbd import GMM
+    >>> from skpbd.datasets import make_demonstrations
+    >>> from skpbd.plotting import plot_flow_tube_2d
+    >>> t, y, _ = make_demonstrations(n_demos=3, n_steps=50, random_state=0)
+    >>> gmm = GMM(4, init_params="time", random_state=0).fit(t[:, None], y)
+    >>> mean, cov = gmm.predict(t[:50, None], return_cov=True)
+    >>> fig, ax = plt.subplots()
+    >>> line, tube = plot_flow_tube_2d(mean, cov, n_std=2.0, ax=ax)
+    >>> plt.close(fig)
     """
     mu, sigma = _check_tube(mean, cov, None)
     idx = _check_dims(dims, mu.shape[1])
@@ -623,6 +698,17 @@ def plot_stiffness(
     Returns
     -------
     list of matplotlib.patches.Ellipse
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import matplotlib.pyplot as plt
+    >>> from skpbd.plotting import plot_stiffness
+    >>> fig, ax = plt.subplots()
+    >>> (ellipse,) = plot_stiffness([0.0, 0.0], np.diag([10.0, 2.0]), scale=0.1, ax=ax)
+    >>> sorted([float(ellipse.width), float(ellipse.height)])  # 2 scale eigvals
+    [0.4, 2.0]
+    >>> plt.close(fig)
     """
     c, k = _check_points_matrices(centers, stiffness, "centers", "stiffness")
     idx = _check_dims(dims, c.shape[1])

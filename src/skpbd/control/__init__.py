@@ -1,5 +1,8 @@
 """Minimal-intervention control (report sections 4 and 5).
 
+Sections 4-5 of S. Calinon's technical report *A Programming by Demonstration Model
+combining Statistics, Dynamical Systems and Optimal Control* (see :mod:`skpbd`).
+
 Riccati solvers (:func:`solve_continuous_are`, :func:`solve_finite_horizon_lqr`,
 :func:`double_integrator_gains`), the :class:`LQRImpedance` transformer that turns
 GMR means and covariances into stiffness and damping, and the spring-damper

@@ -35,7 +35,7 @@ class AttractorTransformer(DocLinkMixin, TransformerMixin, BaseEstimator):
     ----------
     n_features_in_ : int
         ``3 D``.
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Only when fitted on a DataFrame with string column names.
     n_dims_ : int
         ``D``.
@@ -116,7 +116,18 @@ class AttractorTransformer(DocLinkMixin, TransformerMixin, BaseEstimator):
         return X @ self.coef_.T
 
     def get_feature_names_out(self, input_features=None) -> np.ndarray:
-        """``attractor_<name>`` for each position column (``x0``, ... if unnamed)."""
+        """``attractor_<name>`` for each position column (``x0``, ... if unnamed).
+
+        Parameters
+        ----------
+        input_features : array-like of str or None, default=None
+            Names of the input columns; defaults to ``feature_names_in_`` when
+            fitted on a DataFrame, else ``x0``, ``x1``, ...
+
+        Returns
+        -------
+        ndarray of str objects of shape (D,)
+        """
         check_is_fitted(self)
         names = leading_feature_names(self, input_features, self.n_dims_)
         return np.asarray([f"attractor_{n}" for n in names], dtype=object)

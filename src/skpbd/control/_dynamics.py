@@ -79,6 +79,14 @@ def attractor_path(
     Returns
     -------
     ndarray of shape (N, D)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.control import attractor_path
+    >>> x, v, a = np.array([[0.0]]), np.array([[1.0]]), np.array([[-2.0]])
+    >>> attractor_path(x, v, a, stiffness=4.0, damping=2.0)  # x + (a + kv v) / kp
+    array([[0.]])
     """
     x = as_real_array(position, "position")
     if x.ndim != 2 or x.shape[1] == 0:
@@ -139,6 +147,16 @@ def simulate(
     -------
     Trajectory
         ``T`` samples, starting at ``(x0, dx0)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.control import simulate
+    >>> reference = np.ones((500, 1))  # a step to 1
+    >>> run = simulate(reference, stiffness=25.0, damping=10.0, dt=0.01,
+    ...                x0=np.zeros(1))
+    >>> run.position.shape, bool(abs(run.position[-1, 0] - 1.0) < 1e-3)
+    ((500, 1), True)
     """
     ref = as_real_array(reference, "reference")
     if ref.ndim != 2 or ref.shape[0] == 0 or ref.shape[1] == 0:

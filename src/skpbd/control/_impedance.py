@@ -113,7 +113,7 @@ class LQRImpedance(DocLinkMixin, TransformerMixin, BaseEstimator):
     ----------
     n_features_in_ : int
         ``D + D**2``.
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Only when fitted on a DataFrame with string column names.
     n_dims_ : int
         ``D``.
@@ -258,6 +258,17 @@ class LQRImpedance(DocLinkMixin, TransformerMixin, BaseEstimator):
 
         ``i``, ``j`` are the names of the first ``D`` input features (the GMR
         outputs of a preceding mixture) when known, else ``x0``, ``x1``, ...
+
+        Parameters
+        ----------
+        input_features : array-like of str or None, default=None
+            Names of the input columns; defaults to ``feature_names_in_`` when
+            fitted on a DataFrame.
+
+        Returns
+        -------
+        ndarray of str objects of shape (2 D^2,) or (2 D^2 + D,)
+            Without / with ``feedforward``.
         """
         check_is_fitted(self)
         names = leading_feature_names(self, input_features, self.n_dims_)

@@ -357,6 +357,17 @@ def double_integrator(n_dims: int) -> tuple[np.ndarray, np.ndarray]:
         ``[[0, I], [0, 0]]``.
     B : ndarray of shape (2D, D)
         ``[[0], [I]]``.
+
+    Examples
+    --------
+    >>> from skpbd.control import double_integrator
+    >>> a, b = double_integrator(1)
+    >>> a
+    array([[0., 1.],
+           [0., 0.]])
+    >>> b
+    array([[0.],
+           [1.]])
     """
     if (
         isinstance(n_dims, bool)
@@ -492,6 +503,14 @@ def double_integrator_gains(
     -------
     stiffness : ndarray of shape (..., D, D)
     damping : ndarray of shape (..., D, D)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.control import double_integrator_gains
+    >>> kp, kv = double_integrator_gains(np.diag([4.0, 1.0]), control_cost=1.0)
+    >>> np.diag(kp), np.diag(kv).round(6)  # Kp = (Q / r)^(1/2), Kv = (2 Kp)^(1/2)
+    (array([2., 1.]), array([2.      , 1.414214]))
     """
     q = as_real_array(position_cost, "position_cost")
     if q.ndim < 2 or q.shape[-1] != q.shape[-2] or q.shape[-1] == 0:
@@ -624,6 +643,18 @@ def solve_finite_horizon_lqr(
     Returns
     -------
     FiniteHorizonSolution
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.control import double_integrator, solve_finite_horizon_lqr
+    >>> a, b = double_integrator(1)
+    >>> sol = solve_finite_horizon_lqr(a, b, np.diag([1.0, 0.0]), 1.0, dt=0.01,
+    ...                                n_steps=2000)
+    >>> sol.gains.shape
+    (2000, 1, 2)
+    >>> sol.gains[0].round(1)  # far from the end: the infinite-horizon [1, sqrt(2)]
+    array([[1. , 1.4]])
     """
     dt = check_real(dt, "dt", low=0.0, strict=True)
     a, b = _check_system(a, b)

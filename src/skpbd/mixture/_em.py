@@ -386,12 +386,34 @@ class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
         """Bayesian information criterion ``-2 log L + p log N`` (lower is better).
 
         ``p`` is the model's own number of free parameters.
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+        y : array-like of shape (N, n_outputs), default=None
+            As in :meth:`score`: with ``y`` the criterion of the joint model of
+            ``[X, y]``, without it that of the density of ``X``.
+
+        Returns
+        -------
+        float
         """
         n = np.shape(X)[0]
         return -2.0 * self.score(X, y) * n + self._n_parameters() * np.log(n)
 
     def aic(self, X, y=None) -> float:
-        """Akaike information criterion ``-2 log L + 2 p`` (lower is better)."""
+        """Akaike information criterion ``-2 log L + 2 p`` (lower is better).
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+        y : array-like of shape (N, n_outputs), default=None
+            As in :meth:`bic`.
+
+        Returns
+        -------
+        float
+        """
         n = np.shape(X)[0]
         return -2.0 * self.score(X, y) * n + 2.0 * self._n_parameters()
 
@@ -495,7 +517,18 @@ class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
         return np.hstack([mean, cov.reshape(len(cov), -1)])
 
     def get_feature_names_out(self, input_features=None) -> np.ndarray:
-        """Names of the :meth:`transform` columns: means, then covariances."""
+        """Names of the :meth:`transform` columns: means, then covariances.
+
+        Parameters
+        ----------
+        input_features : ignored
+            Present for scikit-learn's API; the names come from the outputs seen
+            in ``fit`` (their DataFrame column names, else ``y0``, ``y1``, ...).
+
+        Returns
+        -------
+        ndarray of str objects of shape (n_outputs + n_outputs ** 2,)
+        """
         check_is_fitted(self)
         self._require_outputs()
         names = self._output_names

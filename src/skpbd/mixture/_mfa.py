@@ -97,7 +97,7 @@ class MFA(BaseMixture):
     lower_bound_ : float
         Mean log-likelihood of the last E-step of the best initialization.
     n_features_in_ : int
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Only when X has feature names.
     n_outputs_ : int
         Columns of ``y`` (0 when fitted on X alone).

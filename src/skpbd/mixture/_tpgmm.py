@@ -320,7 +320,7 @@ class TPGMM(BaseMixture):
     n_iter_ : int
     lower_bound_ : float
     n_features_in_ : int
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Only when X has feature names.
     n_outputs_ : int
         Output dimension D.
@@ -914,6 +914,10 @@ class TPGMM(BaseMixture):
         X : array-like of shape (N, n_features)
         frames : array-like of shape (P, D+1, D+1) or (N, P, D+1, D+1), optional
             As in :meth:`predict`; ignored by a density model fitted on X alone.
+
+        Returns
+        -------
+        ndarray of shape (N, K)
         """
         check_is_fitted(self)
         if not self.n_outputs_:
@@ -959,6 +963,11 @@ class TPGMM(BaseMixture):
         y : array-like of shape (N, P, D), (N, D) or (N,)
         frames : array-like of shape (N, P, D+1, D+1) or (P, D+1, D+1), optional
             The training frames, for the transform.
+
+        Returns
+        -------
+        ndarray of shape (N, n_outputs + n_outputs ** 2)
+            As :meth:`transform`.
         """
         return self.fit(X, y).transform(X, frames)
 
@@ -999,15 +1008,41 @@ class TPGMM(BaseMixture):
         """Condition the mixture of a situation on any of its columns.
 
         ``self.to_gmm(frames).condition(X_in, in_features, out_features)``; see
-        :meth:`skpbd.mixture.GMM.condition`. ``frames`` has shape (P, D+1, D+1)
-        and may be omitted for a one-frame model.
+        :meth:`skpbd.mixture.GMM.condition`.
+
+        Parameters
+        ----------
+        X_in : array-like of shape (N, len(in_features))
+            Values of the conditioning columns.
+        in_features : array-like of int
+            Columns of the joint ``[x, y]`` (global coordinates) to condition on.
+        out_features : array-like of int, optional
+            Columns to return; default: every column not in ``in_features``.
+        frames : array-like of shape (P, D+1, D+1), optional
+            The situation; may be omitted for a one-frame model.
+
+        Returns
+        -------
+        ConditionalMixture
         """
         return self.to_gmm(frames).condition(X_in, in_features, out_features)
 
     def sample(self, n_samples: int = 1, frames=None) -> tuple[np.ndarray, np.ndarray]:
         """Draw ``[x, y]`` in global coordinates from the mixture of a situation.
 
-        ``self.to_gmm(frames).sample(n_samples)``; ``frames`` has shape
-        (P, D+1, D+1) and may be omitted for a one-frame model.
+        ``self.to_gmm(frames).sample(n_samples)``.
+
+        Parameters
+        ----------
+        n_samples : int, default=1
+        frames : array-like of shape (P, D+1, D+1), optional
+            The situation; may be omitted for a one-frame model.
+
+        Returns
+        -------
+        Z : ndarray of shape (n_samples, n_features + D)
+            Samples of ``[x, y]``.
+        labels : ndarray of shape (n_samples,)
+            The component of each sample.
         """
         return self.to_gmm(frames).sample(n_samples)
