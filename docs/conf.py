@@ -32,6 +32,7 @@ extensions = [
     "sphinx.ext.autosummary",
     "sphinx.ext.intersphinx",
     "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",  # MathJax shipped with the site: math without a CDN
     "numpydoc",
     "sphinx_gallery.gen_gallery",
 ]
@@ -92,7 +93,6 @@ sphinx_gallery_conf = {
     "only_warn_on_example_error": False,
     "within_subsection_order": "FileNameSortKey",
     "doc_module": ("skpbd",),
-    "reference_url": {"skpbd": None},
     "backreferences_dir": None,
     "show_memory": False,
     "plot_gallery": "True",

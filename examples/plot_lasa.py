@@ -172,7 +172,8 @@ def panel_stiffness(ax, demos, X, y, k, t_query):
     plot_stiffness(mean[idx], gains.stiffness[idx], scale=scale, ax=ax, color="C3")
     n = len(t_query)
     picks = {"start": 0, "half-way": n // 2, "near end": int(0.95 * n)}
-    text = "\n".join(
+    text = f"ellipse half-axes = {scale:.3f} x stiffness eigenvalues (1/s^2)\n"
+    text += "\n".join(
         f"{name}: k_max {k_max[i]:.0f}, smallest std {spread[i]:.2f}"
         for name, i in picks.items()
     )
@@ -190,7 +191,8 @@ def figure(shape):
     gmm = GMM(n_components=k_best, init_params="time", random_state=0).fit(X, y)
     mean, cov = gmm.predict(t_query, return_cov=True)
 
-    fig, axes = plt.subplots(1, 4, figsize=(18, 4.6))
+    fig, axes = plt.subplots(2, 2, figsize=(11, 9.5))
+    axes = axes.ravel()
     panel_tube(axes[0], demos, mean, cov)
     panel_bic(axes[1], ks, bics, k_best)
     t, nominal, perturbed = ds_gmr(duration, X, demos, v, a, k_best)

@@ -51,9 +51,10 @@ def scraper(block, block_vars, gallery_conf) -> str:
     import matplotlib.pyplot as plt
 
     plt.close("all")  # drawn and saved already: do not embed twice
-    images = []
+    rst = ""
     for png, target in zip(new, block_vars["image_path_iterator"], strict=False):
         _SEEN.add(png)
         shutil.copyfile(png, target)
-        images.append(target)
-    return figure_rst(images, gallery_conf["src_dir"])
+        # One figure per row at full width: the report figures are wide panels.
+        rst += figure_rst([target], gallery_conf["src_dir"])
+    return rst
