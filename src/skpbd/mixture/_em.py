@@ -32,6 +32,7 @@ from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr, _parallel
+from .._doc_link import DocLinkMixin
 from .._numeric import logsumexp_rows, shifted_exp
 from .._output import lean_transform
 from .._validation import (
@@ -192,7 +193,7 @@ class ConditionalMixture(NamedTuple):
     covariance: np.ndarray
 
 
-class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
+class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
     """Base class of the skpbd mixtures: the EM engine and GMR.
 
     Not meant to be instantiated; see :class:`skpbd.mixture.GMM`.
@@ -730,7 +731,8 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         ----------
         X : array-like of shape (N, n_features)
         y : array-like of shape (N,) or (N, n_outputs), default=None
-            As in :meth:`score_samples`.
+            As in :meth:`score`: with ``y`` the criterion of the joint model of
+            ``[X, y]``, without it that of the density of ``X``.
 
         Returns
         -------
@@ -747,7 +749,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         ----------
         X : array-like of shape (N, n_features)
         y : array-like of shape (N,) or (N, n_outputs), default=None
-            As in :meth:`score_samples`.
+            As in :meth:`bic`.
 
         Returns
         -------
@@ -866,7 +868,18 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         return np.hstack([mean, cov.reshape(len(cov), -1)])
 
     def get_feature_names_out(self, input_features=None) -> np.ndarray:
-        """Names of the :meth:`transform` columns: means, then covariances."""
+        """Names of the :meth:`transform` columns: means, then covariances.
+
+        Parameters
+        ----------
+        input_features : ignored
+            Present for scikit-learn's API; the names come from the outputs seen
+            in ``fit`` (their DataFrame column names, else ``y0``, ``y1``, ...).
+
+        Returns
+        -------
+        ndarray of str objects of shape (n_outputs + n_outputs ** 2,)
+        """
         check_is_fitted(self)
         self._require_outputs()
         names = self._output_names

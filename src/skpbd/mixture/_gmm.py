@@ -101,7 +101,7 @@ default='kmeans'
     lower_bounds_ : ndarray of shape (n_iter_,)
         Mean log-likelihood of every E-step of the best initialization.
     n_features_in_ : int
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Only when X has feature names.
     n_outputs_ : int
         Columns of ``y`` (0 when fitted on X alone).
