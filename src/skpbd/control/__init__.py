@@ -8,12 +8,11 @@ dynamics around an attractor path (:func:`attractor_path`, :func:`simulate`,
 """
 
 from ._attractor import AttractorTransformer
+from ._double_integrator import double_integrator, double_integrator_gains
 from ._dynamics import Trajectory, attractor_path, simulate
 from ._impedance import ImpedanceGains, LQRImpedance
 from ._riccati import (
     FiniteHorizonSolution,
-    double_integrator,
-    double_integrator_gains,
     solve_continuous_are,
     solve_finite_horizon_lqr,
 )

@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._numeric import EPS
 from .._validation import check_real
-
-EPS = float(np.finfo(float).eps)
 
 # Relative asymmetry tolerated in a matrix declared symmetric: rounding from a
 # product such as ``L @ L.T`` or an inverse stays many orders below this.

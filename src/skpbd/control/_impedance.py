@@ -9,34 +9,31 @@ vary) and returns the LQR gains of the double integrator ``x'' = u``.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 from scipy import linalg
-from scipy.linalg import lapack
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .._validation import check_choice, check_real, fast_rows
 from ._checks import (
-    EPS,
     SYMMETRY_RTOL,
     as_real_array,
     cost_matrix,
     leading_feature_names,
 )
-from ._riccati import (
-    _gains_from_eig,
-    _planar_gains,
+from ._double_integrator import (
+    control_cost_factor,
     cost_similarity,
+    covariance_gains,
     double_integrator,
-    solve_continuous_are,
-    solve_finite_horizon_lqr,
+    spd_eigh,
 )
+from ._riccati import solve_continuous_are, solve_finite_horizon_lqr
 
 __all__ = ["ImpedanceGains", "LQRImpedance"]
-
-_NOT_SPD_ROW = "X row 0: the covariance block is not symmetric positive definite."
 
 
 class ImpedanceGains(NamedTuple):
@@ -187,12 +184,20 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
         qv = as_real_array(self.velocity_cost, "velocity_cost")
         self._qv_matrix = cost_matrix(qv, d, "velocity_cost", definite=False)
         self._closed_form = qv.ndim == 0 and (r.ndim == 0 or float(qv) == 0.0)
-        # Closed form: scalar r -> eigh(cov); matrix R = L L^T -> eigh(L^T cov L).
-        self._r_scalar = float(r) if r.ndim == 0 else 1.0
-        self._r_chol = None if r.ndim == 0 else np.linalg.cholesky(self._r_matrix)
-        self._similarity = None if r.ndim == 0 else cost_similarity(self._r_chol)
-        self._qv_scaled = float(qv) / self._r_scalar if qv.ndim == 0 else None
-        self._gain_ratio = self._state_cost / self._r_scalar  # kp^2 = ratio / eig
+        if not self._closed_form:
+            return
+        # Closed form: R = r L L^T (L = I for a scalar), gain = sqrt(state / r).
+        r_scalar, r_chol = control_cost_factor(r, d, float(qv))
+        self._cost_factor = (
+            None if r_chol is None else (r_chol, cost_similarity(r_chol))
+        )
+        self._gain = math.sqrt(self._state_cost) / math.sqrt(r_scalar)
+        self._velocity = float(qv) / r_scalar
+        if not (math.isfinite(self._gain) and math.isfinite(self._velocity)):
+            raise ValueError(
+                "state_cost / control_cost and velocity_cost / control_cost must be "
+                "representable in float64; rescale the costs."
+            )
 
     # ---------------------------------------------------------------- transform
 
@@ -213,23 +218,15 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
             check_is_fitted(self)
         X = fast_rows(self, X, self.n_features_in_)
         d = self.n_dims_
-        if len(X) == 1 and self._closed_form and self.horizon == "infinite":
-            return self._row_gains(X[0])
-        mean = X[:, :d]
-        cov = X[:, d:].reshape(-1, d, d)
-        cov = self._checked_covariances(cov)
+        cov = self._checked_covariances(X[:, d:].reshape(-1, d, d))
         if self.horizon == "finite":
-            return self._finite(mean, cov)
-        if self._closed_form:
-            if self._r_chol is not None:
-                cov = self._r_chol.T @ cov @ self._r_chol
-            eigval, eigvec = self._eigh_spd(cov)
-            kp_eig = np.sqrt(self._gain_ratio / eigval)
-            kp, kv = _gains_from_eig(eigvec, kp_eig, self._qv_scaled, self._similarity)
+            return self._finite(X[:, :d], cov)
+        if self._closed_form:  # one row or many: the same kernel
+            both = covariance_gains(cov, self._gain, self._velocity, self._cost_factor)
         else:
-            kp, kv = self._per_row_are(cov)
+            both = self._per_row_are(cov)
         ff = np.zeros((len(X), d)) if self.feedforward else None
-        return ImpedanceGains(kp, kv, ff)
+        return ImpedanceGains(both[0], both[1], ff)
 
     def transform(self, X) -> np.ndarray:
         """Gains as rows ``[vec(Kp_t), vec(Kv_t)(, F_t)]`` (row-major ``vec``).
@@ -278,11 +275,18 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
         """Refuse covariance blocks that are not symmetric (naming the row).
 
         ``|C - C^T|_F <= 1e-8 |C|_F`` is accepted; the eigensolvers then read the
-        lower triangle, as does the one-row lane.
+        lower triangle. Blocks equal to their transpose bit for bit (as a
+        mixture's transform writes them) need no tolerance test.
         """
-        diff = cov - cov.swapaxes(1, 2)
+        if cov.tobytes() == cov.swapaxes(1, 2).tobytes():
+            return cov
+        # Relative to each block's magnitude, computed on blocks scaled to it
+        # (squares of 1e-200 or 1e200 would under- or overflow).
+        peak = np.abs(cov).max(axis=(1, 2), keepdims=True)
+        unit = cov / np.where(peak > 0.0, peak, 1.0)
+        diff = unit - unit.swapaxes(1, 2)
         bad = np.einsum("nij,nij->n", diff, diff) > SYMMETRY_RTOL**2 * np.einsum(
-            "nij,nij->n", cov, cov
+            "nij,nij->n", unit, unit
         )
         if bad.any():
             raise ValueError(
@@ -290,69 +294,25 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
             )
         return cov
 
-    @staticmethod
-    def _eigh_spd(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Eigenpairs of stacked covariances, refusing any that is not SPD."""
-        eigval, eigvec = np.linalg.eigh(cov)
-        # Positive definite to working precision: lambda_min > D eps lambda_max.
-        bad = eigval[:, 0] <= cov.shape[-1] * EPS * np.abs(eigval[:, -1])
+    def _precisions(self, cov: np.ndarray) -> np.ndarray:
+        """``Q_t = state_cost * Sigma_t^{-1}`` from the eigenpairs (no inverse).
+
+        Computed on ``Sigma_t / 4^k`` and rescaled by ``4^-k``; a precision too
+        large for float64 is refused.
+        """
+        eigval, eigvec, k = spd_eigh(cov)
+        scale = (math.sqrt(self._state_cost) * 2.0**-k) / np.sqrt(eigval)
+        half = eigvec * scale[..., None, :]
+        q = (half @ half.swapaxes(-1, -2)).reshape(cov.shape)
+        bad = ~np.isfinite(q).all(axis=(1, 2))
         if bad.any():
             raise ValueError(
-                f"X row {int(np.argmax(bad))}: the covariance block is not "
-                "symmetric positive definite."
+                f"X row {int(np.argmax(bad))}: the precision state_cost * "
+                "inverse(covariance) overflows float64; the finite horizon and the "
+                "per-row Riccati equation need it (the closed form of the infinite "
+                "horizon does not)."
             )
-        return eigval, eigvec
-
-    def _row_gains(self, row: np.ndarray) -> ImpedanceGains:
-        """Closed-form gains of one row: the online fast lane (a few microseconds).
-
-        For ``D = 2`` and a scalar control cost, the 2 x 2 closed form of
-        ``_planar_gains`` in Python floats. Otherwise the arithmetic of the
-        batched path on 2-D arrays, with LAPACK's ``dsyev`` called directly
-        (``numpy.linalg.eigh`` costs more in argument handling than in
-        arithmetic for a 3 x 3 matrix), and both gains from one stacked product.
-        """
-        d = self.n_dims_
-        cov = row[d:].reshape(d, d)
-        # A block equal to its transpose bit for bit (as a mixture's transform
-        # writes it) needs no tolerance test.
-        if cov.tobytes() != cov.T.tobytes():
-            diff = cov - cov.T
-            if np.vdot(diff, diff) > SYMMETRY_RTOL**2 * np.vdot(cov, cov):
-                raise ValueError("X row 0: the covariance block is not symmetric.")
-        ff = np.zeros((1, d)) if self.feedforward else None
-        if d == 2 and self._similarity is None:  # planar tasks: no eigensolver
-            a, _, b, c = row[d:].tolist()  # the lower triangle, as dsyev reads
-            both = _planar_gains(a, b, c, self._gain_ratio, self._qv_scaled)
-            if both is None:
-                raise ValueError(_NOT_SPD_ROW)
-            return ImpedanceGains(both[0], both[1], ff)
-        if self._r_chol is not None:
-            cov = self._r_chol.T @ cov @ self._r_chol
-        eigval, eigvec, info = lapack.dsyev(cov, lower=1)
-        if info != 0 or not eigval[0] > d * EPS * abs(eigval[-1]):
-            raise ValueError(_NOT_SPD_ROW)
-        if self._similarity is not None:
-            kp_eig = np.sqrt(self._gain_ratio / eigval)
-            kp, kv = _gains_from_eig(eigvec, kp_eig, self._qv_scaled, self._similarity)
-            return ImpedanceGains(kp[None], kv[None], ff)
-        # _gains_from_eig written out for one row: eigenvalues kp = sqrt(ratio /
-        # lambda) and kv = sqrt(2 kp + qv), gains (W k^{1/2})(W k^{1/2})^T.
-        roots = np.empty((2, 1, d))
-        kp_eig = np.divide(self._gain_ratio, eigval, out=roots[0, 0])
-        np.sqrt(kp_eig, out=kp_eig)
-        kv_eig = np.multiply(kp_eig, 2.0, out=roots[1, 0])
-        kv_eig += self._qv_scaled
-        np.sqrt(kv_eig, out=kv_eig)
-        half = eigvec * np.sqrt(roots, out=roots)
-        both = half @ half.swapaxes(1, 2)
-        return ImpedanceGains(both[:1], both[1:], ff)
-
-    def _precisions(self, cov: np.ndarray) -> np.ndarray:
-        """``Q_t = state_cost * Sigma_t^{-1}`` from the eigenpairs (no inverse)."""
-        eigval, eigvec = self._eigh_spd(cov)
-        half = eigvec * np.sqrt(self._state_cost / eigval)[:, None, :]
-        return half @ half.swapaxes(1, 2)
+        return q
 
     def _state_costs(self, cov: np.ndarray) -> np.ndarray:
         """``diag(Q_t, Qv)`` of the double-integrator state, shape (N, 2D, 2D)."""
@@ -377,11 +337,18 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
         return kp, kv
 
     def _finite(self, mean: np.ndarray, cov: np.ndarray) -> ImpedanceGains:
-        """Backward recursion over the rows taken as consecutive time steps."""
+        """Backward recursion over the rows taken as consecutive time steps.
+
+        The double integrator is invariant to a constant shift of the position
+        (``A [c; 0] = 0``) and the cost depends on ``x_hat_t - x`` only, so the
+        gains and the feedforward are those of the reference centred on the
+        midpoint of its range: exact, and finite for any finite mean.
+        """
         d = self.n_dims_
         a, b = double_integrator(d)
         q = self._state_costs(cov)
-        ref = np.hstack([mean, np.zeros_like(mean)])  # [x_hat_t, 0]
+        centre = 0.5 * mean.min(axis=0) + 0.5 * mean.max(axis=0)
+        ref = np.hstack([mean - centre, np.zeros_like(mean)])  # [x_hat_t, 0]
         sol = solve_finite_horizon_lqr(
             a,
             b,

@@ -1,5 +1,6 @@
-"""Riccati solvers: algebraic (infinite horizon), finite-horizon tracking, and the
-closed form of the double integrator (report section 5).
+"""Riccati solvers: algebraic (infinite horizon) and finite-horizon tracking
+(report section 5). The closed form of the double integrator is in
+``_double_integrator``.
 
 Notation follows the report: the system is ``xi' = A xi + B u``, the stage cost is
 ``(xi_hat - xi)^T Q (xi_hat - xi) + u^T R u`` and ``G = B R^{-1} B^T``.
@@ -15,11 +16,10 @@ from scipy import linalg
 from scipy.linalg import lapack
 from scipy.sparse.csgraph import connected_components
 
+from .._numeric import EPS
 from .._validation import check_real
 from ._checks import (
-    EPS,
     as_real_array,
-    check_psd,
     check_symmetric,
     cost_matrix,
     spd_cholesky,
@@ -27,8 +27,6 @@ from ._checks import (
 
 __all__ = [
     "FiniteHorizonSolution",
-    "double_integrator",
-    "double_integrator_gains",
     "solve_continuous_are",
     "solve_finite_horizon_lqr",
 ]
@@ -339,182 +337,6 @@ def solve_continuous_are(
 
 
 # --------------------------------------------------------------------------------
-# Double integrator (eq. 5.1.1, 5.2.8-5.2.10)
-# --------------------------------------------------------------------------------
-
-
-def double_integrator(n_dims: int) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous-time double integrator ``[x; x']' = A [x; x'] + B u`` (eq. 5.1.1).
-
-    Parameters
-    ----------
-    n_dims : int
-        Dimension ``D`` of the position ``x``.
-
-    Returns
-    -------
-    A : ndarray of shape (2D, 2D)
-        ``[[0, I], [0, 0]]``.
-    B : ndarray of shape (2D, D)
-        ``[[0], [I]]``.
-    """
-    if (
-        isinstance(n_dims, bool)
-        or not isinstance(n_dims, (int, np.integer))
-        or (n_dims < 1)
-    ):
-        raise ValueError(f"n_dims must be a positive integer; got {n_dims!r}.")
-    eye = np.eye(n_dims)
-    zero = np.zeros((n_dims, n_dims))
-    return np.block([[zero, eye], [zero, zero]]), np.vstack([zero, eye])
-
-
-def _gains_from_eig(eigvec, kp_eig, velocity_cost, similarity=None):
-    """Assemble the closed-form gains from the eigenpairs of ``M^{1/2}``.
-
-    In the coordinates ``z = L^T x`` (``R = L L^T``) the control cost is ``|w|^2``
-    and the position cost ``M = L^{-1} Q L^{-T} = W diag(m) W^T``; the problem then
-    decouples along ``W`` into scalar double integrators whose ARE gives
-    ``kp = sqrt(m)`` and ``kv = sqrt(2 kp + qv)``. Back in ``x``:
-    ``K = L^{-T} W diag(k) W^T L^T``; ``similarity`` is ``(L^{-T}, L^T)``, or
-    None for a scalar ``R`` (then the gains are symmetric).
-    """
-    # K = (W k^{1/2})(W k^{1/2})^T: one product per gain, symmetric by
-    # construction; both gains in one stacked matmul.
-    kv_eig = np.sqrt(2.0 * kp_eig + velocity_cost)
-    roots = np.sqrt(np.concatenate([kp_eig, kv_eig])).reshape(2, *kp_eig.shape)
-    half = eigvec[None] * roots[..., None, :]
-    kp, kv = half @ half.swapaxes(-1, -2)
-    if similarity is None:
-        return kp, kv
-    left, right = similarity
-    return left @ kp @ right, left @ kv @ right
-
-
-def _planar_gains(
-    a: float, b: float, c: float, gain_ratio: float, velocity_cost: float
-):
-    """Closed-form gains of one 2 x 2 covariance ``[[a, b], [b, c]]`` (scalar R).
-
-    The gains of :func:`_gains_from_eig` without an eigensolver: for a 2 x 2
-    SPD ``M`` with eigenvalues ``m1, m2``, ``M^{1/2} = (M + sqrt(m1 m2) I) /
-    (sqrt(m1) + sqrt(m2))``. With ``lambda_i`` the eigenvalues of ``Sigma``,
-    ``Kp = sqrt(ratio) Sigma^{-1/2}`` (the adjugate of ``Sigma^{1/2}`` over its
-    determinant) and ``Kv = (2 Kp + qv I)^{1/2}``, whose eigenvalues ``2
-    sqrt(ratio / lambda_i) + qv`` are known. ``lambda_min = det / lambda_max``
-    on the matrix scaled by ``lambda_max`` is as accurate as LAPACK's (measured
-    against 40-digit arithmetic up to condition 1e8) and cannot overflow.
-
-    Returns
-    -------
-    ndarray of shape (2, 1, 2, 2) or None
-        ``[Kp, Kv]``; None when ``Sigma`` is not positive definite to working
-        precision (``lambda_min <= 2 eps lambda_max``, as for the eigensolver).
-    """
-    lam_max = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)
-    if not lam_max > 0.0:
-        return None
-    sa, sb, sc = a / lam_max, b / lam_max, c / lam_max
-    unit_min = sa * sc - sb * sb  # lambda_min / lambda_max
-    if not unit_min > 2.0 * EPS:
-        return None
-    root_max = math.sqrt(lam_max)
-    root_min = root_max * math.sqrt(unit_min)
-    det_root = root_min * root_max  # sqrt(det Sigma)
-    gain = math.sqrt(gain_ratio)
-    scale = gain / (det_root * (root_min + root_max))
-    p11, p12, p22 = scale * (c + det_root), -scale * b, scale * (a + det_root)
-    # Kv's eigenvalues sqrt(2 kp_i + qv), the square roots of those of 2 Kp + qv I.
-    v_min = math.sqrt(2.0 * gain / root_max + velocity_cost)
-    v_max = math.sqrt(2.0 * gain / root_min + velocity_cost)
-    shift, norm = v_min * v_max, v_min + v_max
-    v11 = (2.0 * p11 + velocity_cost + shift) / norm
-    v22 = (2.0 * p22 + velocity_cost + shift) / norm
-    v12 = 2.0 * p12 / norm
-    # A flat list converts 2.5x faster than the nested one.
-    return np.array([p11, p12, p12, p22, v11, v12, v12, v22]).reshape(2, 1, 2, 2)
-
-
-def cost_similarity(r_chol: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(L^{-T}, L^T)`` for ``R = L L^T``, used by ``_gains_from_eig``."""
-    lt = r_chol.T
-    return linalg.solve_triangular(lt, np.eye(lt.shape[0]), lower=False), lt
-
-
-def _control_cost_factor(control_cost, n_dims, velocity_cost):
-    """Split ``control_cost`` into a scalar ``r`` and an optional Cholesky factor."""
-    r = as_real_array(control_cost, "control_cost")
-    if r.ndim == 0:
-        return check_real(float(r), "control_cost", low=0.0, strict=True), None
-    cost_matrix(r, n_dims, "control_cost", definite=True)
-    if velocity_cost != 0.0:
-        raise ValueError(
-            "velocity_cost must be 0 when control_cost is a matrix: the closed form "
-            "needs a velocity cost that commutes with the transformed position "
-            "cost; use solve_continuous_are for the general case."
-        )
-    return 1.0, spd_cholesky(r, "control_cost")
-
-
-def double_integrator_gains(
-    position_cost: np.ndarray,
-    control_cost: float | np.ndarray = 1.0,
-    velocity_cost: float = 0.0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Infinite-horizon LQR gains of the double integrator in closed form.
-
-    For ``x'' = u`` with cost ``x^T Q x + qv |x'|^2 + u^T R u`` the stabilizing ARE
-    solution gives ``u = -Kp x - Kv x'`` with, for ``R = r I``,
-
-    ``Kp = V D V^T``,  ``Kv = V (2 D + qv / r)^{1/2} V^T``,  ``D = (Lambda / r)^{1/2}``
-
-    where ``Q = V Lambda V^T`` (eq. 5.2.10; the report's ``D`` holds the
-    eigenvalues of ``Kp``, i.e. the square roots of those of ``Q / r``). With
-    ``qv = 0`` this is ``Kv = (2 Kp)^{1/2}``, damping ratio ``1/sqrt(2)`` per
-    eigen-direction. For a matrix ``R = L L^T`` the same holds in the coordinates
-    ``z = L^T x``: ``Kp = L^{-T} (L^{-1} Q L^{-T})^{1/2} L^T`` (not symmetric) and
-    still ``Kv = (2 Kp)^{1/2}`` as a primary matrix function. The formula follows
-    from the block equations of the ARE, ``P2 R^{-1} P2^T = Q``,
-    ``P3 R^{-1} P3 = P2 + P2^T + Qv``, ``P1 = P2 R^{-1} P3``, whose symmetric
-    solution exists in closed form when ``Qv`` commutes with ``Q`` in those
-    coordinates (here: ``Qv = qv I`` with scalar ``R``).
-
-    Parameters
-    ----------
-    position_cost : array-like of shape (..., D, D)
-        Symmetric positive semi-definite ``Q_t`` (a stack over time steps).
-    control_cost : float or array-like of shape (D, D), default=1.0
-        ``r > 0`` or a symmetric positive definite ``R``.
-    velocity_cost : float, default=0.0
-        ``qv >= 0``; must be 0 when ``control_cost`` is a matrix.
-
-    Returns
-    -------
-    stiffness : ndarray of shape (..., D, D)
-    damping : ndarray of shape (..., D, D)
-    """
-    q = as_real_array(position_cost, "position_cost")
-    if q.ndim < 2 or q.shape[-1] != q.shape[-2] or q.shape[-1] == 0:
-        raise ValueError(
-            "position_cost must have shape (..., D, D) with D >= 1; "
-            f"got shape {q.shape}."
-        )
-    q = check_psd(q, "position_cost")
-    n_dims = q.shape[-1]
-    qv = check_real(velocity_cost, "velocity_cost", low=0.0)
-    r, r_chol = _control_cost_factor(control_cost, n_dims, qv)
-    if r_chol is not None:
-        # M = L^{-1} Q L^{-T}
-        half = np.linalg.solve(r_chol, q)
-        q = np.linalg.solve(r_chol, np.swapaxes(half, -1, -2))
-        q = 0.5 * (q + np.swapaxes(q, -1, -2))
-    eigval, eigvec = np.linalg.eigh(q / r)
-    kp_eig = np.sqrt(np.maximum(eigval, 0.0))
-    similarity = None if r_chol is None else cost_similarity(r_chol)
-    return _gains_from_eig(eigvec, kp_eig, qv / r, similarity)
-
-
-# --------------------------------------------------------------------------------
 # Finite horizon tracking (section 5.1.2)
 # --------------------------------------------------------------------------------
 
@@ -681,9 +503,18 @@ def _backward_pass(ad, bd, q, r, ref, p_final) -> FiniteHorizonSolution:
     their flops, dominates); a loop over time is intrinsic, ``S_t`` needs
     ``S_{t+1}``. Per step: ``G = B^T S A``, ``M K = G`` by one Cholesky solve,
     ``S_t = Q_t dt + A^T S A - G^T K`` (symmetrized).
+
+    The feedforward and the offset are linear in the reference, the feedback does
+    not depend on it: the recursion runs on ``xi_hat / 2^j`` (its largest entry
+    in ``[0.5, 1)``, exact) and ``f_t``, ``d_t`` are scaled back by ``2^j``, so a
+    reference of any finite size leaves the feedback bit for bit that of a zero
+    reference (``xi_hat^T Q xi_hat`` would overflow from about 1e154 on).
     """
     n_t, n = ref.shape
     m = bd.shape[1]
+    peak = float(np.abs(ref).max())
+    ref_exp = math.frexp(peak)[1] if peak > 0.0 else 0
+    ref = np.ldexp(ref, -ref_exp)
     a_aug = np.eye(n + 1)
     a_aug[:n, :n] = ad
     b_aug = np.zeros((n + 1, m))
@@ -718,6 +549,18 @@ def _backward_pass(ad, bd, q, r, ref, p_final) -> FiniteHorizonSolution:
     s_mat = s_aug[:, :n, :n]
     ref_ext = np.vstack([ref, ref[-1:]])
     offset = -s_aug[:, :n, n] - np.einsum("tij,tj->ti", s_mat, ref_ext)
+    feedforward, offset = np.ldexp(feedforward, ref_exp), np.ldexp(offset, ref_exp)
+    for name, arr in (
+        ("feedback gains", k_fb),
+        ("Riccati matrices", s_mat),
+        ("feedforward", feedforward),
+        ("offsets", offset),
+    ):
+        if not np.isfinite(arr).all():
+            raise ValueError(
+                f"The finite-horizon {name} overflow float64: the result cannot be "
+                "represented; rescale q, r or the reference."
+            )
     return FiniteHorizonSolution(
         np.ascontiguousarray(k_fb), feedforward, np.ascontiguousarray(s_mat), offset
     )
