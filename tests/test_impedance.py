@@ -132,22 +132,31 @@ def test_one_row_lane_tolerates_rounding_asymmetry(d):
 @pytest.mark.parametrize("kappa", [1.0, 1e3, 1e6, 1e12])
 def test_planar_lane_matches_the_eigensolver(scale, kappa):
     """D = 2 with a scalar control cost takes the 2 x 2 closed form (no
-    eigensolver); it agrees with the batched eigh path to a few eps times the
-    condition number, at any scale (the scaled form cannot overflow), and
-    refuses the blocks the eigensolver refuses."""
+    eigensolver) in both lanes; it agrees with eq. 5.2.10 evaluated through
+    ``numpy.linalg.eigh`` (on the unscaled matrix, then the scaling law) to a
+    few eps times the condition number, and refuses the blocks the eigensolver
+    refuses."""
     rot = np.array([[np.cos(0.7), -np.sin(0.7)], [np.sin(0.7), np.cos(0.7)]])
-    cov = rot @ np.diag([1.0, 1.0 / kappa]) @ rot.T * scale
-    cov = np.triu(cov) + np.triu(cov, 1).T  # exactly symmetric
+    unit = rot @ np.diag([1.0, 1.0 / kappa]) @ rot.T
+    unit = np.triu(unit) + np.triu(unit, 1).T  # exactly symmetric
+    cov = unit * scale
     row = np.r_[0.0, 0.0, cov.ravel()][None]
     est = LQRImpedance(control_cost=0.01, velocity_cost=0.5).fit(row)
+    lam, vec = np.linalg.eigh(unit)
+    kp_eig = np.sqrt(1.0 / (0.01 * lam * scale))
+    kp_ref = (vec * kp_eig) @ vec.T
+    kv_ref = (vec * np.sqrt(2.0 * kp_eig + 0.5 / 0.01)) @ vec.T
     kp1, kv1, _ = est.gains(row)
-    kp, kv, _ = est.gains(np.vstack([row, row]))  # batch: numpy.linalg.eigh
-    assert np.isfinite(kp1).all() and np.isfinite(kv1).all()
-    _assert_gains_close(kp1[0], kp[0], 20 * np.finfo(float).eps * kappa)
-    _assert_gains_close(kv1[0], kv[0], 20 * np.finfo(float).eps * kappa)
+    kp, kv, _ = est.gains(np.vstack([row, row]))
+    for got_kp, got_kv in ((kp1[0], kv1[0]), (kp[0], kv[0])):
+        assert np.isfinite(got_kp).all() and np.isfinite(got_kv).all()
+        _assert_gains_close(got_kp, kp_ref, 20 * np.finfo(float).eps * kappa)
+        _assert_gains_close(got_kv, kv_ref, 20 * np.finfo(float).eps * kappa)
+    _assert_gains_close(kp1[0], kp[0], 4 * np.finfo(float).eps)
     singular = np.r_[0.0, 0.0, (scale * np.ones((2, 2))).ravel()][None]
-    with pytest.raises(ValueError, match="row 0: .*not symmetric positive definite"):
-        est.gains(singular)
+    for X in (singular, np.vstack([row, singular])):
+        with pytest.raises(ValueError, match="row .: .*not symmetric positive defin"):
+            est.gains(X)
 
 
 def test_scalar_rows_have_ideal_damping():

@@ -25,6 +25,7 @@ so.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -168,6 +169,8 @@ def gains_from_eig(eigvec, roots, similarity=None):
     return left @ both @ right
 
 
+_NO_CONTEXT = contextlib.nullcontext()
+
 # Gains below this bound (about 1e307, under the float64 maximum 1.8e308 with
 # room for rounding) cannot overflow when assembled from their eigenvalues.
 _SAFE_GAIN = 1e307
@@ -274,6 +277,18 @@ def _exponent(peak: float, row: int = 0) -> int:
     if _UNSCALED[0] <= peak <= _UNSCALED[1]:
         return 0
     return power_of_four(peak, math)
+
+
+def _scaled_gain(gain: float, k):
+    """``gain 2^-k``: the scaling law ``kp_i(4^k Sigma') = 2^-k kp_i(Sigma')``.
+
+    Exact in binary; inf, without a warning, where it overflows (the caller
+    checks the gains).
+    """
+    if isinstance(k, int):  # a Python float never warns
+        return gain * 2.0**-k
+    with np.errstate(over="ignore"):
+        return gain * 2.0**-k
 
 
 def _normalized(cov: np.ndarray):
@@ -390,20 +405,21 @@ def covariance_gains(
     """
     if cov.shape[-1] == 2 and cost_factor is None:
         return _planar(cov, gain, velocity_cost)
-    d = cov.shape[-1]
     factor, similarity = (None, None) if cost_factor is None else cost_factor
     eigval, eigvec, k = spd_eigh(cov, factor)
-    # Scaling law: kp_i(4^k Sigma') = 2^-k kp_i(Sigma'), exact in binary.
-    scaled = gain * 2.0**-k
-    roots = stiffness_roots(eigval, scaled, velocity_cost)
-    both = gains_from_eig(eigvec, roots, similarity)
-    if len(cov) > 1:
-        return _check_finite(both)
-    # Entries of W diag(k) W^T are at most max(k) (orthonormal W); the smallest
-    # eigenvalue, first, gives the largest kp and kv.
-    if similarity is None and max(roots.item(0), roots.item(d)) ** 2 < _SAFE_GAIN:
-        return both[:, None]
-    return _check_finite(both[:, None])
+    scaled = _scaled_gain(gain, k)
+    if len(cov) == 1 and similarity is None:
+        # The entries of W diag(k) W^T are at most max(k) (orthonormal W), and
+        # the smallest eigenvalue (first) gives the largest kp and kv: below
+        # _SAFE_GAIN nothing can overflow and no check is needed.
+        kp_max = scaled / math.sqrt(eigval[0])
+        if kp_max < _SAFE_GAIN and 2.0 * kp_max + velocity_cost < _SAFE_GAIN:
+            roots = stiffness_roots(eigval, scaled, velocity_cost)
+            return gains_from_eig(eigvec, roots)[:, None]
+    with np.errstate(over="ignore", invalid="ignore"):  # checked below
+        roots = stiffness_roots(eigval, scaled, velocity_cost)
+        both = gains_from_eig(eigvec, roots, similarity)
+    return _check_finite(both if len(cov) > 1 else both[:, None])
 
 
 def _planar(cov: np.ndarray, gain: float, velocity_cost: float) -> np.ndarray:
@@ -417,13 +433,15 @@ def _planar(cov: np.ndarray, gain: float, velocity_cost: float) -> np.ndarray:
     else:
         cov, k = _normalized(cov)
         a, b, c, k, xp = cov[:, 0, 0], cov[:, 1, 0], cov[:, 1, 1], k[:, 0], np
-    scaled = gain * 2.0**-k
-    lam_max, unit_min = planar_spectrum(a, b, c, xp)
-    # lambda_min <= 2 eps lambda_max: not positive definite, as for eigh.
-    spd = unit_min > 2.0 * EPS
-    if not (spd if xp is math else spd.all()):
-        raise _not_spd(0 if xp is math else int(np.argmin(spd)))
-    entries = planar_gains(a, b, c, lam_max, unit_min, scaled, velocity_cost, xp)
+    # Python floats never warn; arrays may overflow where the gains do (checked).
+    scaled = _scaled_gain(gain, k)
+    with np.errstate(over="ignore", invalid="ignore") if xp is np else _NO_CONTEXT:
+        lam_max, unit_min = planar_spectrum(a, b, c, xp)
+        # lambda_min <= 2 eps lambda_max: not positive definite, as for eigh.
+        spd = unit_min > 2.0 * EPS
+        if not (spd if xp is math else spd.all()):
+            raise _not_spd(0 if xp is math else int(np.argmin(spd)))
+        entries = planar_gains(a, b, c, lam_max, unit_min, scaled, velocity_cost, xp)
     if xp is math:
         # A flat list converts 2.5x faster than the nested one.
         if not math.isfinite(sum(entries)) and not all(map(math.isfinite, entries)):
@@ -545,8 +563,10 @@ def double_integrator_gains(
     peak = q.diagonal(axis1=-2, axis2=-1).max(axis=-1)
     k = power_of_four(np.where(peak > 0.0, peak, 1.0))
     eigval, eigvec = np.linalg.eigh(np.ldexp(q, (-2 * k)[:, None, None]))
-    kp_eig = np.ldexp(np.sqrt(np.maximum(eigval, 0.0)) / math.sqrt(r), k[:, None])
-    roots = np.sqrt([kp_eig, np.sqrt(2.0 * kp_eig + velocity)])
     similarity = None if r_chol is None else cost_similarity(r_chol)
-    both = _check_finite(gains_from_eig(eigvec, roots, similarity))
+    with np.errstate(over="ignore", invalid="ignore"):  # checked below
+        root = np.sqrt(np.maximum(eigval, 0.0)) / math.sqrt(r)
+        kp_eig = np.ldexp(root, k[:, None])
+        roots = np.sqrt([kp_eig, np.sqrt(2.0 * kp_eig + velocity)])
+        both = _check_finite(gains_from_eig(eigvec, roots, similarity))
     return both[0].reshape(shape), both[1].reshape(shape)

@@ -301,9 +301,10 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
         large for float64 is refused.
         """
         eigval, eigvec, k = spd_eigh(cov)
-        scale = (math.sqrt(self._state_cost) * 2.0**-k) / np.sqrt(eigval)
-        half = eigvec * scale[..., None, :]
-        q = (half @ half.swapaxes(-1, -2)).reshape(cov.shape)
+        with np.errstate(over="ignore", invalid="ignore"):  # checked below
+            scale = (math.sqrt(self._state_cost) * 2.0**-k) / np.sqrt(eigval)
+            half = eigvec * scale[..., None, :]
+            q = (half @ half.swapaxes(-1, -2)).reshape(cov.shape)
         bad = ~np.isfinite(q).all(axis=(1, 2))
         if bad.any():
             raise ValueError(

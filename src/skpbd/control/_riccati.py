@@ -549,7 +549,9 @@ def _backward_pass(ad, bd, q, r, ref, p_final) -> FiniteHorizonSolution:
     s_mat = s_aug[:, :n, :n]
     ref_ext = np.vstack([ref, ref[-1:]])
     offset = -s_aug[:, :n, n] - np.einsum("tij,tj->ti", s_mat, ref_ext)
-    feedforward, offset = np.ldexp(feedforward, ref_exp), np.ldexp(offset, ref_exp)
+    with np.errstate(over="ignore"):  # checked below
+        feedforward = np.ldexp(feedforward, ref_exp)
+        offset = np.ldexp(offset, ref_exp)
     for name, arr in (
         ("feedback gains", k_fb),
         ("Riccati matrices", s_mat),
