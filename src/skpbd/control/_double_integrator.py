@@ -107,7 +107,7 @@ def power_of_four(peak, xp=np):
     return xp.frexp(peak)[1] // 2
 
 
-def stiffness_roots(eigval, gain, velocity_cost: float) -> np.ndarray:
+def stiffness_roots(eigval, gain, velocity_cost: float, xp=np):
     """Square roots of the gain eigenvalues along the eigenvectors of ``Sigma``.
 
     ``kp = gain / sqrt(lambda)`` and ``kv = sqrt(2 kp + qv)`` (eq. 5.2.8-5.2.10,
@@ -116,24 +116,22 @@ def stiffness_roots(eigval, gain, velocity_cost: float) -> np.ndarray:
 
     Parameters
     ----------
-    eigval : ndarray of shape (N, D) or (D,)
+    eigval : float or ndarray of shape (N, D)
         Eigenvalues ``lambda > 0`` of (normalized) covariances.
     gain : float or ndarray of shape (N, 1)
         ``sqrt(state_cost / r)``, times ``2^-k`` for a normalized covariance.
     velocity_cost : float
         ``qv / r``.
+    xp : module, default=numpy
+        ``math`` for one eigenvalue as a float (one row: D floats are faster
+        than arrays of D numbers), ``numpy`` for arrays.
 
     Returns
     -------
-    ndarray of shape (2, N, D) or (2, D)
+    tuple of two floats or ndarrays of shape (N, D)
     """
-    roots = np.empty((2, *eigval.shape))
-    kp, kv = roots[0], roots[1]
-    np.divide(gain, np.sqrt(eigval), out=kp)
-    np.multiply(kp, 2.0, out=kv)
-    kv += velocity_cost
-    np.sqrt(kv, out=kv)
-    return np.sqrt(roots, out=roots)
+    kp = gain / xp.sqrt(eigval)
+    return xp.sqrt(kp), xp.sqrt(xp.sqrt(2.0 * kp + velocity_cost))
 
 
 def gains_from_eig(eigvec, roots, similarity=None):
@@ -311,6 +309,13 @@ def _normalized(cov: np.ndarray):
     return np.ldexp(cov, -2 * k[:, :, None]), k
 
 
+def _row_eigh(mat: np.ndarray, cost_factor: np.ndarray | None):
+    """LAPACK ``dsyev`` of ``L^T mat L`` (lower triangle): eigval, eigvec, info."""
+    if cost_factor is not None:
+        mat = cost_factor.T @ mat @ cost_factor
+    return lapack.dsyev(mat, lower=1)
+
+
 def spd_eigh(cov: np.ndarray, cost_factor: np.ndarray | None = None):
     """Eigenpairs of ``L^T Sigma_t L / 4^k_t``, refusing blocks that are not SPD.
 
@@ -336,16 +341,23 @@ def spd_eigh(cov: np.ndarray, cost_factor: np.ndarray | None = None):
         Naming the first row that is not symmetric positive definite.
     """
     n, d, _ = cov.shape
-    cov, k = _normalized(cov)
-    if cost_factor is not None:
-        cov = cost_factor.T @ cov @ cost_factor
     if n == 1:
         # numpy.linalg.eigh costs more in argument handling than in arithmetic
-        # for a 3 x 3 matrix.
-        eigval, eigvec, info = lapack.dsyev(cov, lower=1)
+        # for a 3 x 3 matrix. Inside _UNSCALED normalizing changes no bit, so
+        # one row is solved as it is and normalized only when its largest
+        # eigenvalue falls outside.
+        eigval, eigvec, info = _row_eigh(cov[0], cost_factor)
+        k = 0
+        if not (info == 0 and _UNSCALED[0] <= eigval[-1] <= _UNSCALED[1]):
+            mat, k = _normalized(cov)
+            if k:
+                eigval, eigvec, info = _row_eigh(mat, cost_factor)
         if info != 0 or not eigval[0] > d * EPS * abs(eigval[-1]):
             raise _not_spd(0)
         return eigval, eigvec, k
+    cov, k = _normalized(cov)
+    if cost_factor is not None:
+        cov = cost_factor.T @ cov @ cost_factor
     eigval, eigvec = np.linalg.eigh(cov)
     bad = ~(eigval[:, 0] > d * EPS * np.abs(eigval[:, -1]))
     if bad.any():
@@ -414,10 +426,12 @@ def covariance_gains(
         # _SAFE_GAIN nothing can overflow and no check is needed.
         kp_max = scaled / math.sqrt(eigval[0])
         if kp_max < _SAFE_GAIN and 2.0 * kp_max + velocity_cost < _SAFE_GAIN:
-            roots = stiffness_roots(eigval, scaled, velocity_cost)
-            return gains_from_eig(eigvec, roots)[:, None]
+            lams = eigval.tolist()
+            pairs = [stiffness_roots(v, scaled, velocity_cost, math) for v in lams]
+            kp, kv = zip(*pairs, strict=True)
+            return gains_from_eig(eigvec, np.array(kp + kv).reshape(2, -1))[:, None]
     with np.errstate(over="ignore", invalid="ignore"):  # checked below
-        roots = stiffness_roots(eigval, scaled, velocity_cost)
+        roots = np.array(stiffness_roots(eigval, scaled, velocity_cost))
         both = gains_from_eig(eigvec, roots, similarity)
     return _check_finite(both if len(cov) > 1 else both[:, None])
 
