@@ -2,18 +2,22 @@
 
 Run from the repository root::
 
-    python benchmarks/bench_control.py [--repeat R] [--blas-threads T]
+    python benchmarks/bench_control.py [--repeat R] [--blas-threads T] [--before SRC]
 
 Both sides run in this one process on the same data, interleaved repeat by
 repeat; medians, the min-max spread and the ratio of the medians are printed
-next to the goal:
+next to the goal. ``--before SRC`` (e.g. ``/work/wt-before/src``) also loads a
+previous ``skpbd`` from ``SRC`` into the same process and times it interleaved
+with the current one, printing current/previous for every figure:
 
 1. Infinite-horizon gains for N=1,000 GMR rows, D=3 (``LQRImpedance.gains``,
    closed form eq. 5.2.10, batched) against a loop of
    ``scipy.linalg.solve_continuous_are`` on ``Q = diag(Sigma_t^{-1}, 0)``,
    ``R = r I``. Goal: >= 200x, same gains to 1e-8 (relative).
-2. Online: the gains of one row (a (1, 12) float64 ndarray), microseconds per
-   call of ``gains`` and of ``transform``. Goal: <= 20 us.
+2. Online: the gains of one row (a (1, 12) float64 ndarray), ``gains`` and
+   ``transform``, as a ratio to an anchor timed in the same run: scikit-learn's
+   ``GaussianMixture.score_samples`` on one 4-D row with K = 10 (issue 9).
+   Goal: ``gains`` <= 0.08x the anchor.
 3. Finite horizon with feedforward, 1,000 steps, D=3 (the backward Riccati
    recursion): time, and its ratio to the infinite-horizon batch of 1.
 4. For information: one ``solve_continuous_are`` of the D=3 double integrator,
@@ -24,15 +28,45 @@ next to the goal:
 from __future__ import annotations
 
 import argparse
+import sys
 
 import numpy as np
 from _timing import blas_line, interleaved, median, spread
 from scipy import linalg
+from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
 from skpbd.control import LQRImpedance, double_integrator, solve_continuous_are
 
 N, D, R = 1000, 3, 1e-2
+
+
+def load_before(src: str):
+    """``skpbd.control`` of another source tree, loaded beside the current one.
+
+    The current package is imported first; its modules are set aside, the other
+    tree is imported under the same names, renamed ``before_skpbd...``, and the
+    current modules are put back.
+    """
+    import skpbd.control  # noqa: F401  (the current tree, imported first)
+
+    current = {k: m for k, m in sys.modules.items() if k.split(".")[0] == "skpbd"}
+    for k in current:
+        del sys.modules[k]
+    sys.path.insert(0, src)
+    try:
+        import skpbd.control as before
+    finally:
+        sys.path.remove(src)
+    for k in [k for k in sys.modules if k.split(".")[0] == "skpbd"]:
+        sys.modules["before_" + k] = sys.modules.pop(k)
+    sys.modules.update(current)
+    return before
+
+
+def versus(times: dict, name: str, base: str) -> str:
+    """``name/base`` ratio of the medians, formatted."""
+    return f"{median(times[name]) / median(times[base]):.2f}"
 
 
 def gmr_rows(n: int, d: int, rng: np.random.Generator) -> np.ndarray:
@@ -61,15 +95,16 @@ def relative_diff(got: np.ndarray, want: np.ndarray) -> float:
     return float((num / np.abs(want).max(axis=(1, 2))).max())
 
 
-def bench_infinite(rows, repeat):
+def bench_infinite(rows, repeat, before):
     est = LQRImpedance(control_cost=R).fit(rows)
-    times = interleaved(
-        {
-            "ours (batch)": lambda: est.gains(rows),
-            "scipy loop": lambda: scipy_gains(rows),
-        },
-        repeat=repeat,
-    )
+    fns = {
+        "ours (batch)": lambda: est.gains(rows),
+        "scipy loop": lambda: scipy_gains(rows),
+    }
+    if before is not None:
+        old = before.LQRImpedance(control_cost=R).fit(rows)
+        fns["before (batch)"] = lambda: old.gains(rows)
+    times = interleaved(fns, repeat=repeat)
     kp, kv, _ = est.gains(rows)
     kp_ref, kv_ref = scipy_gains(rows)
     diff = max(relative_diff(kp, kp_ref), relative_diff(kv, kv_ref))
@@ -81,60 +116,95 @@ def bench_infinite(rows, repeat):
         f"   ratio scipy/ours {ratio:.0f}x  (goal >= 200x); max relative gain "
         f"diff {diff:.1e} (goal <= 1e-8)"
     )
+    if before is not None:
+        print(f"   ours/before {versus(times, 'ours (batch)', 'before (batch)')}")
     return median(times["ours (batch)"])
 
 
-def bench_online(rows, repeat):
+def anchor_model() -> tuple[GaussianMixture, np.ndarray]:
+    """The anchor of issue 9: a fitted K = 10 GaussianMixture and one 4-D row."""
+    rng = np.random.default_rng(1)
+    data = rng.normal(size=(500, 4))
+    return GaussianMixture(10, random_state=0).fit(data), data[:1].copy()
+
+
+def bench_online(rows, repeat, before):
     est = LQRImpedance(control_cost=R).fit(rows)
     row = rows[:1].copy()
-    times = interleaved(
-        {"gains": lambda: est.gains(row), "transform": lambda: est.transform(row)},
-        repeat=repeat,
-        number=5000,
-    )
+    gmm, query = anchor_model()
+    fns = {
+        "anchor": lambda: gmm.score_samples(query),
+        "gains": lambda: est.gains(row),
+        "transform": lambda: est.transform(row),
+    }
+    if before is not None:
+        old = before.LQRImpedance(control_cost=R).fit(rows)
+        fns["before gains"] = lambda: old.gains(row)
+        fns["before transform"] = lambda: old.transform(row)
+    times = interleaved(fns, repeat=repeat, number=2000)
     one = est.gains(row)
     batch = est.gains(rows[:2])
     agree = max(
-        np.abs(one.stiffness[0] - batch.stiffness[0]).max(),
-        np.abs(one.damping[0] - batch.damping[0]).max(),
+        np.abs(one.stiffness[0] - batch.stiffness[0]).max()
+        / np.abs(batch.stiffness[0]).max(),
+        np.abs(one.damping[0] - batch.damping[0]).max()
+        / np.abs(batch.damping[0]).max(),
     )
-    print(f"2. online: one (1, {rows.shape[1]}) float64 row")
+    anchor = median(times["anchor"])
+    print(f"2. online: one (1, {rows.shape[1]}) float64 row, D={D}")
     for name in times:
+        goal = "  (goal <= 0.08x)" if name == "gains" else ""
         print(
-            f"   {name:10s} {spread(times[name], 1e6, 'us')} per call (goal <= 20 us)"
+            f"   {name:16s} {spread(times[name], 1e6, 'us')} per call, "
+            f"{median(times[name]) / anchor:.3f}x the anchor{goal}"
         )
-    print(f"   one-row lane vs batch path max |diff| {agree:.1e}")
+    print("   anchor: sklearn GaussianMixture(10).score_samples, one 4-D row")
+    if before is not None:
+        print(
+            f"   ours/before gains {versus(times, 'gains', 'before gains')}, "
+            f"transform {versus(times, 'transform', 'before transform')}"
+        )
+    print(f"   one-row lane vs batch path, max relative diff {agree:.1e}")
 
 
-def bench_finite(rows, t_infinite, repeat):
-    est = LQRImpedance(horizon="finite", dt=0.01, control_cost=R, feedforward=True)
-    est.fit(rows)
-    times = interleaved({"finite": lambda: est.gains(rows)}, repeat=repeat)["finite"]
+def bench_finite(rows, t_infinite, repeat, before):
+    kw = {"horizon": "finite", "dt": 0.01, "control_cost": R, "feedforward": True}
+    est = LQRImpedance(**kw).fit(rows)
+    fns = {"finite": lambda: est.gains(rows)}
+    if before is not None:
+        old = before.LQRImpedance(**kw).fit(rows)
+        fns["before"] = lambda: old.gains(rows)
+    times = interleaved(fns, repeat=repeat)
     print(f"3. finite horizon with feedforward, {N} steps, D={D}")
-    print(f"   time  {spread(times)}")
+    print(f"   time  {spread(times['finite'])}")
     print(
-        f"   ratio finite/infinite-batch {median(times) / t_infinite:.1f}x "
+        f"   ratio finite/infinite-batch {median(times['finite']) / t_infinite:.1f}x "
         "(a sequential recursion against one batched closed form)"
     )
+    if before is not None:
+        print(f"   ours/before {versus(times, 'finite', 'before')}")
 
 
-def bench_are(rows, repeat):
+def bench_are(rows, repeat, before):
     a, b = double_integrator(D)
     cov = rows[0, D:].reshape(D, D)
     q = linalg.block_diag(np.linalg.inv(cov), np.zeros((D, D)))
     r = R * np.eye(D)
-    times = interleaved(
-        {
-            "ours": lambda: solve_continuous_are(a, b, q, r),
-            "scipy": lambda: linalg.solve_continuous_are(a, b, q, r),
-        },
-        repeat=repeat,
-        number=50,
-    )
+    fns = {
+        "ours": lambda: solve_continuous_are(a, b, q, r),
+        "scipy": lambda: linalg.solve_continuous_are(a, b, q, r),
+    }
+    if before is not None:
+        fns["before"] = lambda: before.solve_continuous_are(a, b, q, r)
+    times = interleaved(fns, repeat=repeat, number=50)
     p, p_ref = solve_continuous_are(a, b, q, r), linalg.solve_continuous_are(a, b, q, r)
-    general = LQRImpedance(control_cost=R, velocity_cost=np.diag([0.1, 0.2, 0.3]))
-    general.fit(rows[:100])
-    t_gen = interleaved({"g": lambda: general.gains(rows[:100])}, repeat=3)["g"]
+    kw = {"control_cost": R, "velocity_cost": np.diag([0.1, 0.2, 0.3])}
+    general = LQRImpedance(**kw).fit(rows[:100])
+    gen = {"g": lambda: general.gains(rows[:100])}
+    if before is not None:
+        old = before.LQRImpedance(**kw).fit(rows[:100])
+        gen["before"] = lambda: old.gains(rows[:100])
+    t_gen = interleaved(gen, repeat=3)
     print(f"4. one ARE, D={D} double integrator (n=6, m=3)")
     for name in times:
         print(f"   {name:6s} {spread(times[name], 1e6, 'us')} per call")
@@ -143,8 +213,13 @@ def bench_are(rows, repeat):
     )
     print(
         "   LQRImpedance per-row ARE path (matrix velocity cost), 100 rows: "
-        f"{spread(t_gen)}"
+        f"{spread(t_gen['g'])}"
     )
+    if before is not None:
+        print(
+            f"   ours/before: ARE {versus(times, 'ours', 'before')}, per-row ARE "
+            f"path {versus(t_gen, 'g', 'before')}"
+        )
 
 
 def main() -> None:
@@ -156,15 +231,21 @@ def main() -> None:
         default=None,
         help="cap the BLAS threads (threadpoolctl); default: as is",
     )
+    parser.add_argument(
+        "--before",
+        default=None,
+        help="source folder of a previous skpbd to time against, same run",
+    )
     args = parser.parse_args()
     if args.blas_threads is not None:
         threadpool_limits(args.blas_threads, user_api="blas")
+    before = None if args.before is None else load_before(args.before)
     print(blas_line())
     rows = gmr_rows(N, D, np.random.default_rng(0))
-    t_inf = bench_infinite(rows, args.repeat)
-    bench_online(rows, args.repeat)
-    bench_finite(rows, t_inf, args.repeat)
-    bench_are(rows, args.repeat)
+    t_inf = bench_infinite(rows, args.repeat, before)
+    bench_online(rows, args.repeat, before)
+    bench_finite(rows, t_inf, args.repeat, before)
+    bench_are(rows, args.repeat, before)
 
 
 if __name__ == "__main__":

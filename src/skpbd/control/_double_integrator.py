@@ -305,6 +305,8 @@ def _normalized(cov: np.ndarray):
     if bad.any():
         raise _not_spd(int(np.argmax(bad)))
     inside = (peak >= _UNSCALED[0]) & (peak <= _UNSCALED[1])
+    if inside.all():
+        return cov, np.zeros((n, 1), dtype=int)
     k = np.where(inside, 0, power_of_four(peak))[:, None]
     return np.ldexp(cov, -2 * k[:, :, None]), k
 
@@ -429,7 +431,7 @@ def covariance_gains(
             lams = eigval.tolist()
             pairs = [stiffness_roots(v, scaled, velocity_cost, math) for v in lams]
             kp, kv = zip(*pairs, strict=True)
-            return gains_from_eig(eigvec, np.array(kp + kv).reshape(2, -1))[:, None]
+            return gains_from_eig(eigvec, np.array(kp + kv).reshape(2, 1, -1))
     with np.errstate(over="ignore", invalid="ignore"):  # checked below
         roots = np.array(stiffness_roots(eigval, scaled, velocity_cost))
         both = gains_from_eig(eigvec, roots, similarity)
