@@ -213,6 +213,16 @@ class LQRImpedance(TransformerMixin, BaseEstimator):
         Returns
         -------
         ImpedanceGains
+
+        Raises
+        ------
+        ValueError
+            Naming the row whose covariance block is not symmetric positive
+            definite (or, where the finite horizon or the per-row Riccati equation
+            needs it, whose precision overflows float64); or when the gains
+            themselves are too large to be represented. Covariances of any
+            magnitude, subnormal included, otherwise give finite gains (the
+            scaling law of eq. 5.2.10, see ``_double_integrator``).
         """
         if not hasattr(self, "n_dims_"):
             check_is_fitted(self)
