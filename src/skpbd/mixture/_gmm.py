@@ -98,7 +98,7 @@ default='kmeans'
     n_iter_ : int
     lower_bound_ : float
         Mean log-likelihood of the last E-step of the best initialization.
-    lower_bounds_ : ndarray of shape (n_iter\_,)
+    lower_bounds_ : ndarray of shape (n_iterations,)
         Mean log-likelihood of every E-step of the best initialization.
     n_features_in_ : int
     feature_names_in_ : ndarray of shape (`n_features_in_`,)

@@ -272,7 +272,7 @@ default='time'
     converged_ : bool
     n_iter_ : int
     lower_bound_ : float
-    lower_bounds_ : ndarray of shape (n_iter\_,)
+    lower_bounds_ : ndarray of shape (n_iterations,)
         Mean log-likelihood of every E-step of the best initialization.
     n_features_in_ : int
     feature_names_in_ : ndarray of shape (`n_features_in_`,)
