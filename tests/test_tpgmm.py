@@ -375,16 +375,21 @@ def test_one_query_lane_matches_the_batch(fitted, task_data):
 
 
 def test_defensive_errors_of_both_lanes(fitted):
-    """Faults that valid frames cannot reach (the guard keeps the product
-    positive definite), forced in a copy: both lanes raise, never return NaN."""
+    """What cannot be computed is refused by both lanes, never NaN: frames that
+    scale the covariances beyond the float range (the frames check itself takes
+    scales up to ~1e153, so the model's covariances are scaled in a copy), and
+    a model whose weights are not finite."""
     t = np.linspace(0, 1, 3)[:, None]
     for n in (1, 3):
+        for scale in (1e150, 1e-150):
+            big = copy.deepcopy(fitted)
+            big.covariances_ = fitted.covariances_ * scale**0.08
+            frames = _situation()
+            frames[:, :2, :2] *= scale
+            with pytest.raises(ValueError, match="frames: the transformed frame"):
+                big.transform(t[:n], frames)
         broken = copy.deepcopy(fitted)
-        broken._gram_template_ = np.full_like(broken._gram_template_, -1.0)
-        with pytest.raises(ValueError, match="product of the transformed .* degen"):
-            broken.transform(t[:n], _situation())
-        broken = copy.deepcopy(fitted)
-        broken._row_log_const_ = np.full_like(broken._row_log_const_, np.nan)
+        broken.weights_ = np.full_like(broken.weights_, np.nan)
         with (
             np.errstate(invalid="ignore"),
             pytest.raises(ValueError, match="the prediction is not finite"),

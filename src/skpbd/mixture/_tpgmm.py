@@ -15,25 +15,11 @@ GMR runs.
 
 Implementation notes:
 
-* The product is computed in square-root information form (eq. 6.0.5-6.0.7
-  without one inverse per factor). With ``M_j`` the map from the global ``[y, x]``
-  to frame j's local ``[x, A_j^{-1} y]`` and ``c_j = [0, A_j^{-1} b_j]``, each
-  factor's exponent is ``|U_ij^T (M_j g - mu_i^(j) - c_j)|^2`` (``U U^T`` its
-  precision). The whitened systems ``[U^T M_j, U^T (mu + c_j)]`` of all frames,
-  stacked, are an affine function of the inverse frames, precomputed at fit time
-  (one matrix product per situation, or per query for moving frames, gives
-  both operands of the Gram products); one Cholesky factorization of their Gram
-  matrix gives ``L`` with summed precision ``L L^T`` and information ``L s``.
-  With the outputs ordered first, ``L = [[L_OO, 0], [L_IO, L_II]]`` holds GMR
-  directly: ``Sigma^O|I = L_OO^{-T} L_OO^{-1}``, component mean ``L_OO^{-T}
-  (s_O - L_IO^T x)``, and the input marginal has precision ``L_II L_II^T`` (the
-  Schur complement of ``Lambda_OO``) and whitened mean ``s_I``. The Gram matrix
-  is factorized augmented by ``D`` rows ``[I_D, 0]`` (see
-  ``_gauss._augmented_template``), so that the same LAPACK call returns
-  ``L_OO^{-T}``: per situation, one Cholesky factorization batched over
-  components (and queries) and no separate inverse. GMR then runs on the factor
-  itself (no mixture-level terms are built per situation), in a lane of a few
-  dozen numpy calls for one query (the control tick).
+* Prediction is :mod:`._tp_product` (transform every frame's Gaussian,
+  multiply, eq. 6.0.5-6.0.6, about a reference point of the situation) and the
+  GMR kernel :mod:`skpbd._gmr` on the product mixture. The terms of the last
+  situation are kept, so that a control loop with frames that stay put builds
+  them once.
 * The E-step sums the log-likelihoods of all frames (the product of eq. 6.0.1)
   by one matrix product of the weights ``[m^T Lambda m, -2 Lambda m, Lambda_ab]``
   with the data features ``[1, z, upper(z z^T)]`` of the centred data (built
@@ -61,13 +47,12 @@ from .. import _gauss, _gmr
 from .._numeric import (
     BLOCK_ELEMENTS,
     CANCELLATION_LIMIT,
-    EXP_FLOOR,
     TINY_COUNT,
     exp_normalize_columns,
-    logsumexp_rows,
 )
 from .._validation import check_array_finite, check_real, fast_rows
-from ..frames import _check_and_invert
+from ..frames import check_frames
+from . import _tp_product
 from ._em import BaseMixture, ConditionalMixture
 from ._gmm import GMM
 
@@ -141,122 +126,50 @@ class _FrameData:
         return self._scratch
 
 
-# Value of the constant row appended to every stacked system (see
-# TPGMM._factor): it puts at least this squared on the last pivot of the
-# Cholesky factorization, which no other entry of the factor depends on, so
-# that the pivot stays positive when the frames agree exactly (one frame) and
-# whatever the rounding of the squared residual (up to ~1e31).
-_PIVOT_GUARD = 1e8
-# exp() of arguments below about -708 takes numpy's slow subnormal path; weights
-# that small are zero to every digit that GMR keeps (same floor as the engine).
-_DEGENERATE_PRODUCT = (
-    "the product of the transformed frame Gaussians is degenerate; check the "
-    "frames for extreme scales."
-)
-_NOT_FINITE = (
-    "the prediction is not finite: the frames are too ill-conditioned for the "
-    "fitted model (extreme scale or shear in A)."
-)
-# Added to every component's weighted count (as in the GMM), so that an empty
-# component keeps a positive weight and finite log-weight.
+class _SituationCache:
+    """The GMR terms of the last situation predicted in, keyed by its frames.
 
-
-def _product_gmr_terms(factor: np.ndarray, n_out: int, log_const: np.ndarray):
-    """GMR of every component's product, read from its augmented factor.
-
-    Parameters
-    ----------
-    factor : ndarray of shape (..., K, Dj + 1 + D, Dj + 1 + D)
-        Lower Cholesky factor of the augmented Gram matrix of
-        :meth:`TPGMM._factor`, variables ordered ``[y, x, 1, aux]``: its leading
-        block is ``L = [[L_OO, 0, 0], [L_IO, L_II, 0], [s_O^T, s_I^T, .]]`` with
-        ``Lambda = L' L'^T`` (``L'`` the leading ``Dj x Dj`` block) and ``xi =
-        L' s``, and its last ``D`` rows start with ``L_OO^{-T}``.
-    n_out : int
-    log_const : ndarray of shape (K,)
-        ``log pi_i - n_in log(2 pi) / 2``.
-
-    Returns
-    -------
-    coef : ndarray of shape (..., K, D + n_in, n_in + 1)
-        With ``v = [-x, 1]``, ``coef @ v`` stacks the component mean of eq.
-        3.0.3, ``mu_i(x) = L_OO^{-T} (s_O - L_IO^T x)``, and the negated
-        whitened input ``s_I - L_II^T x``, whose squared norm is the input
-        marginal's Mahalanobis distance (precision ``L_II L_II^T``, the Schur
-        complement of ``Lambda_OO``).
-    cond_cov : ndarray of shape (..., K, D, D)
-        ``Lambda_OO^{-1} = L_OO^{-T} L_OO^{-1}`` (eq. 3.0.4).
-    log_norm : ndarray of shape (..., K)
-        ``log pi_i + log|L_II| - n_in log(2 pi) / 2``.
+    A control loop queries one query at a time in a situation that changes far
+    less often than the ticks: the product and its GMR terms are built once per
+    distinct frames. One entry, replaced whole (a tuple assignment), so that a
+    concurrent reader sees either the old or the new one.
     """
-    d = n_out
-    dj = factor.shape[-1] - 1 - d
-    # Stacks of small matrices multiply 1.5-2x faster with contiguous operands
-    # (measured for 1000 of them, moving frames), hence the copies.
-    x_oo = np.ascontiguousarray(factor[..., dj + 1 :, :d])  # L_OO^{-T}, upper
-    x_oo_t = np.ascontiguousarray(np.swapaxes(x_oo, -1, -2))
-    # [[L_IO, L_II], [s_O^T, s_I^T]], transposed: (..., K, Dj, n_in + 1).
-    rows_t = np.ascontiguousarray(np.swapaxes(factor[..., d : dj + 1, :dj], -1, -2))
-    coef = np.concatenate([x_oo @ rows_t[..., :d, :], rows_t[..., d:, :]], axis=-2)
-    cond_cov = x_oo @ x_oo_t
-    diag_in = np.diagonal(factor[..., d:dj, d:dj], axis1=-2, axis2=-1)
-    return coef, cond_cov, log_const + np.log(diag_in).sum(axis=-1)
+
+    def __init__(self):
+        self._entry = (None, None)
+
+    def get(self, key):
+        entry = self._entry
+        return entry[1] if entry[0] == key else None
+
+    def put(self, key, value) -> None:
+        self._entry = (key, value)
 
 
-def _input_weights(coef, log_norm, X, n_out):
-    """GMR weights ``h_i(x)`` (eq. 3.0.5) and component means (eq. 3.0.3).
-
-    ``coef``, ``log_norm`` from :func:`_product_gmr_terms`, for one situation
-    ``(K, ...)`` or one per query ``(N, K, ...)``. Returns ``h`` (K, N), summing
-    to one over components (normalized in the log domain), and the means
-    (K, D, N); queries last, so that the sums over components run along
-    contiguous rows.
-    """
-    n, q = X.shape
-    v = np.empty((q + 1, n))
-    np.negative(X.T, out=v[:q])
-    v[q] = 1.0
-    if coef.ndim == 3:
-        k, e = coef.shape[:2]
-        out = (coef.reshape(k * e, q + 1) @ v).reshape(k, e, n)
-        log_p = log_norm[:, None]
-    else:
-        k, e = coef.shape[1:3]
-        out = np.matmul(coef.reshape(n, k * e, q + 1), v.T[:, :, None])
-        out = np.moveaxis(out.reshape(n, k, e), 0, -1)
-        log_p = log_norm.T
-    white = out[:, n_out:]
-    log_p = log_p - 0.5 * np.einsum("kqn,kqn->kn", white, white)
-    log_p -= log_p.max(axis=0)
-    np.maximum(log_p, EXP_FLOOR, out=log_p)
-    h = np.exp(log_p, out=log_p)
-    h /= h.sum(axis=0)
-    return h, out[:, :n_out]
+def _check_real_array(value, name: str) -> None:
+    """Refuse complex input, which ``np.asarray(..., dtype=float)`` would truncate."""
+    if np.iscomplexobj(value):
+        raise TypeError(
+            f"{name} must hold real numbers; got a complex array (a complex pose "
+            "or observation has no meaning here and would be silently truncated)."
+        )
 
 
-def _moments(h, mu, cond_cov, return_cov):
-    """Moment-matched GMR mean (eq. 3.0.8) and covariance (eq. 3.0.14).
-
-    ``h`` (K, N) and ``mu`` (K, D, N) from :func:`_input_weights`, ``cond_cov``
-    (K, D, D) or per query (N, K, D, D). The covariance is accumulated in the
-    centred form of the law of total covariance, ``sum_i h_i S_i + sum_i
-    (sqrt(h_i) d_i)(sqrt(h_i) d_i)^T`` with ``d_i = mu_i - mean``, exactly
-    symmetric and without cancellation. Returns mean (N, D) and cov
-    (N, D, D) or None.
-    """
-    mean = np.einsum("kn,kdn->nd", h, mu)
-    if not return_cov:
-        return mean, None
-    n, d = mean.shape
-    k = h.shape[0]
-    dev = (mu - mean.T) * np.sqrt(h)[:, None, :]
-    cov = np.einsum("kin,kjn->nij", dev, dev)
-    if cond_cov.ndim == 3:
-        within = h.T @ cond_cov.reshape(k, d * d)
-    else:
-        within = np.einsum("kn,nkq->nq", h, cond_cov.reshape(n, k, d * d))
-    cov += within.reshape(n, d, d)
-    return mean, cov
+def _not_finite(X: np.ndarray, frames) -> str:
+    """Why a prediction is not finite, naming what was given."""
+    largest = float(np.abs(X).max())
+    if frames is None:
+        return (
+            f"X: the prediction is not finite for queries this large (largest "
+            f"|X| entry {largest:.3g}); they lie too far beyond the fitted inputs "
+            "for the input weights to be computed in floating point."
+        )
+    return (
+        f"the prediction is not finite: the queries X (largest |X| entry "
+        f"{largest:.3g}) or the frames (largest |entry| "
+        f"{float(np.abs(np.asarray(frames, dtype=float)).max()):.3g}) are too "
+        "extreme for the fitted model in floating point."
+    )
 
 
 class TPGMM(BaseMixture):
@@ -385,6 +298,7 @@ class TPGMM(BaseMixture):
             Z = super()._fit_data(X, y)
             self.n_frames_ = 1
             return Z
+        _check_real_array(y, "y")
         y = np.asarray(y, dtype=np.float64)
         if y.ndim != 3 or 0 in y.shape:
             raise ValueError(
@@ -594,68 +508,11 @@ class TPGMM(BaseMixture):
         self.precisions_cholesky_ = np.ascontiguousarray(self.precisions_cholesky_)
         with np.errstate(divide="ignore"):
             self._log_weights_ = np.log(self.weights_)
-        self._row_log_const_ = (
-            self._log_weights_ - 0.5 * self.n_features_in_ * _gauss.LOG_2PI
-        )
-        self._situation_map_ = self._situation_map()
-        template = _gauss._augmented_template(self._n_joint + 1, self.n_outputs_)
-        self._gram_template_ = np.repeat(template[None], self.n_components, axis=0)
-
-    def _situation_map(self) -> np.ndarray:
-        """The stacked systems of :meth:`_factor` as a linear map of the frames.
-
-        Every component's stacked system ``B = [U^T M, U^T (mu + c)]`` (module
-        notes), with a guard row below, is affine in the entries of the top rows
-        ``[A_j^{-1}, -A_j^{-1} b_j]`` of the inverse frames, and the constant
-        rides on the corner entry of the first inverse frame, which is exactly 1
-        (the last row ``[0, ..., 0, 1]`` of a frame passes unchanged through the
-        LU solve). Returns ``T`` of shape (P * (D+1)**2 + n_in, 2 * K * (P * Dj
-        + 1) * (Dj + 1)) with ``vec(H^{-1}) @ T[:-n_in] = [vec(B^T), vec(B)]``
-        for every component: both operands of the Gram products, contiguous,
-        from one matrix product; ``[vec(H^{-1}), x] @ T`` gives the same with the
-        inputs ``x`` of one query folded into the last column
-        (:meth:`_one_query_rows`).
-        """
-        k, p, dj = self.means_.shape
-        d = self.n_outputs_
-        q = dj - d
-        rows = p * dj + 1
-        # White: U_kj^T in frame j's block of rows and columns; the guard row (the
-        # last) stays zero. Indexed (component, row, frame, local variable).
-        u_t = np.swapaxes(self.precisions_cholesky_, -1, -2)
-        white = np.zeros((k, rows, p, dj))
-        for j in range(p):
-            white[:, j * dj : (j + 1) * dj, j] = u_t[:, j]
-        # Entry (j, a, b) of the inverse frames multiplies column q + a of frame
-        # j's white block: into column b of B for b < D (A^{-1}), and with a minus
-        # sign into the last column for b = D, as U^T c with c = A^{-1} b. The
-        # last rows [0, 1] of the inverse frames enter nowhere.
-        columns = white[..., q:].transpose(2, 3, 0, 1)
-        linear = np.zeros((p, d + 1, d + 1, k, rows, dj + 1))
-        for b in range(d):
-            linear[:, :d, b, :, :, b] = columns
-        linear[:, :d, d, :, :, dj] = -columns
-        linear = linear.reshape(p * (d + 1) ** 2, k, rows, dj + 1)
-        # Constant: the inputs pass through every frame unchanged, U^T mu in the
-        # last column, and the guard row.
-        const = np.zeros((k, rows, dj + 1))
-        const[..., d:dj] = white[..., :q].sum(axis=2)
-        const[:, :-1, dj] = np.einsum("kpij,kpj->kpi", u_t, self.means_).reshape(k, -1)
-        const[:, -1, dj] = _PIVOT_GUARD
-        linear[(d + 1) ** 2 - 1] = const  # the corner of the first inverse frame
-        # Input rows, for one query at a time: with x known, the input columns
-        # of B fold into its last column, U^T (mu + c) - B_x x (the exponent is
-        # |B [g; -1]|^2); the factor's last row then holds s - L^T x directly.
-        inputs = np.zeros((q, k, rows, dj + 1))
-        inputs[..., dj] = -np.moveaxis(const[..., d:dj], -1, 0)
-        linear = np.concatenate([linear, inputs])
-        size = (len(linear), k * rows * (dj + 1))
-        return np.concatenate(
-            [np.swapaxes(linear, -1, -2).reshape(size), linear.reshape(size)], axis=1
-        )
 
     def _after_fit(self) -> None:
-        """The engine's GMR terms serve ``frames=None``, i.e. one-frame models."""
+        """The engine's GMR terms serve ``frames=None`` of one-frame models; the
+        situation cache starts empty."""
+        self._situation_cache_ = _SituationCache()
         if self.n_frames_ == 1:
             super()._after_fit()
 
@@ -669,16 +526,19 @@ class TPGMM(BaseMixture):
                 in_idx,
                 out_idx,
             )
-        weights, means, covs = self._situation_mixture(self._identity_frames())
-        return _gmr.precompute(weights, means, covs, in_idx, out_idx)
+        sit = self._situation(self._identity_frames())
+        return _gmr.precompute(
+            sit.weights, sit.global_means(), sit.covariances, in_idx, out_idx
+        )
 
-    # ---------------------------------------------------- the product (6.0.5)
+    # ------------------------------------------- the situation (eq. 6.0.5-6.0.6)
     def _identity_frames(self) -> np.ndarray:
         d = self.n_outputs_
         return np.broadcast_to(np.eye(d + 1), (self.n_frames_, d + 1, d + 1))
 
-    def _check_frames(self, frames, n_queries: int | None):
-        """Validated frames and their inverses; ``None`` means identity (P=1)."""
+    def _check_frames(self, frames, n_queries: int | None) -> np.ndarray:
+        """Validated real frames, (P, D+1, D+1) or (N, P, D+1, D+1); ``None``
+        means identity (one-frame models only)."""
         if frames is None:
             if self.n_frames_ != 1:
                 raise ValueError(
@@ -688,121 +548,41 @@ class TPGMM(BaseMixture):
                     f"{self.n_outputs_ + 1}) or (N, {self.n_frames_}, "
                     f"{self.n_outputs_ + 1}, {self.n_outputs_ + 1})."
                 )
-            frames = self._identity_frames()
-        return _check_and_invert(
+            return self._identity_frames()
+        _check_real_array(frames, "frames")
+        return check_frames(
             frames, n_samples=n_queries, n_frames=self.n_frames_, n_dims=self.n_outputs_
         )
 
-    def _factor(self, inverse, x=None) -> np.ndarray:
-        """Augmented Cholesky factors of every component's product.
+    def _situation(self, frames: np.ndarray) -> _tp_product.Situation:
+        """The product mixture of validated frames (:mod:`._tp_product`)."""
+        return _tp_product.situation(
+            self.weights_, self.means_, self.covariances_, frames
+        )
 
-        Eq. 6.0.5-6.0.7 as a least-squares problem: the product's exponent is
-        ``sum_j |U_kj^T (M_j g - mu_kj - c_j)|^2`` for the global variable ``g =
-        [y, x]`` (outputs first), with ``M_j`` mapping ``g`` to frame j's local
-        ``[x, A_j^{-1} y]`` and ``c_j = [0, A_j^{-1} b_j]``. With ``B = [U^T M,
-        U^T (mu + c)]`` stacked over the frames (:meth:`_situation_map`), ``B^T B
-        = [[Lambda, xi], [xi^T, rho]]`` holds the summed precision ``Lambda =
-        sum_j M_j^T Lambda_kj M_j`` (eq. 6.0.6 inverted) and information ``xi =
-        sum_j M_j^T Lambda_kj (mu_kj + c_j)`` (eq. 6.0.7). It is factorized
-        augmented by ``D`` rows ``[I_D, 0]`` (``_gauss._augmented_template``), so
-        that the same LAPACK call also returns ``L_OO^{-T}``, which GMR needs
-        (:func:`_product_gmr_terms`).
+    def _terms(self, frames, n_queries: int):
+        """GMR terms and reference point of the situation of ``frames``.
 
-        Parameters
-        ----------
-        inverse : ndarray of shape (..., P, D+1, D+1)
-            Inverse frames; ``...`` is the query axis of per-query frames.
-        x : ndarray of shape (n_in,), optional
-            The inputs of one query (``inverse`` then holds one situation),
-            folded into the stacked systems (:meth:`_situation_map`): the
-            factor's last row is then ``[s_O - L_IO^T x, s_I - L_II^T x]``.
-
-        Returns
-        -------
-        ndarray of shape (..., K, Dj + 1 + D, Dj + 1 + D)
-            Without the query axis when ``x`` is given.
+        Shared frames (and the frames of a single query) are one situation; the
+        terms of the last one are kept (:class:`_SituationCache`), so that a
+        control loop whose frames stay put builds them once. Per-query frames
+        give terms with a leading query axis.
         """
-        dj, k = self._n_joint, self.n_components
-        linear = self._situation_map_
-        half = linear.shape[1] // 2
-        if x is None:
-            lead = inverse.shape[:-3]
-            flat = inverse.reshape(lead + (-1,))
-            both = flat @ linear[: flat.shape[-1]]
-        else:
-            lead = ()
-            both = np.concatenate((inverse.reshape(-1), x)) @ linear
-        b_t = both[..., :half].reshape(lead + (k, dj + 1, -1))
-        b = both[..., half:].reshape(lead + (k, -1, dj + 1))
-        if lead:
-            gram = np.empty(lead + self._gram_template_.shape)
-            gram[...] = self._gram_template_
-        else:
-            gram = self._gram_template_.copy()
-        np.matmul(b_t, b, out=gram[..., : dj + 1, : dj + 1])
-        try:
-            return np.linalg.cholesky(gram)
-        except np.linalg.LinAlgError:
-            raise ValueError(_DEGENERATE_PRODUCT) from None
-
-    def _one_query_rows(self, inverse, x) -> np.ndarray:
-        """:meth:`_factor` then GMR for one query, in few numpy calls.
-
-        The same formulas as :func:`_product_gmr_terms`, :func:`_input_weights`
-        and :func:`_moments`, on the factor with the query's inputs folded in,
-        whose last row ``[s_O - L_IO^T x, s_I - L_II^T x]`` needs no product.
-
-        Parameters
-        ----------
-        inverse : ndarray of shape (P, D+1, D+1) or (1, P, D+1, D+1)
-        x : ndarray of shape (n_in,)
-
-        Returns
-        -------
-        ndarray of shape (1, D + D**2)
-            ``[mean, vec(cov)]``, finite.
-        """
-        k, d, dj = self.n_components, self.n_outputs_, self._n_joint
-        m = dj + 1 + d
-        factor = self._factor(inverse, x)
-        residual = factor[:, dj, :dj]
-        x_oo = factor[:, dj + 1 :, :d]  # L_OO^{-T}
-        mu = (x_oo @ residual[:, :d, None])[:, :, 0]  # eq. 3.0.3
-        white = residual[:, d:]
-        # log|L_II| - |s_I - L_II^T x|^2 / 2, the diagonal of L_II as a strided view.
-        log_p = np.log(factor.reshape(k, -1)[:, d * (m + 1) : dj * (m + 1) : m + 1])
-        log_p -= 0.5 * white * white
-        log_p = np.add.reduce(log_p, axis=1)
-        log_p += self._row_log_const_
-        log_p -= np.logaddexp.reduce(log_p)  # log-domain normalization, eq. 3.0.5
-        h = np.exp(log_p, out=log_p)
-        rows = np.empty((1, d + d * d))
-        mean = np.matmul(h, mu, out=rows[0, :d])  # eq. 3.0.8
-        # Eq. 3.0.14: sum_i (sqrt(h_i) [L_OO^{-T}, d_i]) (...)^T in one product.
-        stack = np.empty((k, d + 1, d))
-        stack[:, :d] = np.swapaxes(x_oo, 1, 2)
-        np.subtract(mu, mean, out=stack[:, d])
-        stack *= np.sqrt(h)[:, None, None]
-        stack = stack.reshape(-1, d)
-        np.matmul(stack.T, stack, out=rows[0, d:].reshape(d, d))
-        if not math.isfinite(rows.sum()):
-            raise ValueError(_NOT_FINITE)
-        return rows
-
-    def _situation_mixture(self, frames):
-        """Weights (K,), means (K, Dj) and covariances (K, Dj, Dj) of a situation,
-        over ``[x, y]``."""
-        _, inverse = self._check_frames(frames, None)
-        dj = self._n_joint
-        low = self._factor(inverse)[..., : dj + 1, : dj + 1]
-        q, d = self.n_features_in_, self.n_outputs_
-        inv_l = _gauss.inv_cholesky(low[..., :-1, :-1])
-        # Lambda = L L^T, xi = L s: mean = L^{-T} s, covariance L^{-T} L^{-1}.
-        mean = np.einsum("...ji,...j->...i", inv_l, low[..., -1, :-1])
-        cov = np.swapaxes(inv_l, -1, -2) @ inv_l
-        order = np.r_[d : d + q, 0:d]  # back to [x, y]
-        cov = _gauss.symmetrize(cov[..., order[:, None], order])
-        return self.weights_, mean[..., order], cov
+        arr = None if frames is None else np.asarray(frames)
+        if arr is not None and arr.ndim == 4 and arr.shape[0] == 1 == n_queries:
+            arr = arr[0]
+        key = None
+        if arr is not None and arr.ndim == 3 and arr.dtype == np.float64:
+            key = (arr.shape, arr.tobytes())
+            hit = self._situation_cache_.get(key)
+            if hit is not None:
+                return hit
+        arr = self._check_frames(arr, n_queries)
+        sit = self._situation(arr)
+        value = (_tp_product.situation_terms(sit, self.n_features_in_), sit.reference)
+        if key is not None:
+            self._situation_cache_.put(key, value)
+        return value
 
     # ---------------------------------------------------------- public API
     def to_gmm(self, frames=None) -> GMM:
@@ -828,11 +608,11 @@ class TPGMM(BaseMixture):
                 "to_gmm takes the frames of one situation, shape (P, D+1, D+1); got "
                 f"shape {np.shape(frames)}."
             )
-        weights, means, covs = self._situation_mixture(frames)
+        sit = self._situation(self._check_frames(frames, None))
         gmm = GMM.from_parameters(
-            weights,
-            means,
-            covs,
+            sit.weights,
+            sit.global_means(),
+            sit.covariances,
             n_features_in=self.n_features_in_,
             reg_covar=self.reg_covar,
             eigenvalue_floor=self.eigenvalue_floor,
@@ -868,42 +648,26 @@ class TPGMM(BaseMixture):
         cov : ndarray of shape (N, D, D)
             Only when ``return_cov`` is True.
         """
-        X, inverse = self._queries(X, frames)
-        d = self.n_outputs_
-        if inverse is not None and len(X) == 1:  # the online lane
-            rows = self._one_query_rows(inverse, X[0])
-            mean, cov = rows[:, :d], rows[:, d:].reshape(1, d, d)
-        else:
-            mean, cov = self._regress_in(X, inverse, return_cov)
+        mean, cov = self._regress_in(X, frames, return_cov)
         if self._y_ndim == 1:
             mean = mean[:, 0]
         return (mean, cov) if return_cov else mean
 
-    def _queries(self, X, frames) -> tuple[np.ndarray, np.ndarray | None]:
-        """Validated queries (N, n_in) and inverse frames, or None for the
-        identity of a one-frame model."""
-        if not hasattr(self, "_situation_map_"):
+    def _regress_in(self, X, frames, return_cov: bool):
+        """GMR mean (N, D) and covariance (N, D, D) or None of the queries ``X``
+        in the situation of ``frames``: transform -> multiply -> regress."""
+        if not hasattr(self, "_situation_cache_"):
             check_is_fitted(self)
         self._require_outputs()
         X = fast_rows(self, X, self.n_features_in_)
         if frames is None and self.n_frames_ == 1:
-            return X, None
-        return X, self._check_frames(frames, len(X))[1]
-
-    def _regress_in(self, X, inverse, return_cov: bool):
-        """Batched GMR mean (N, D) and covariance (N, D, D) or None of validated
-        queries in the situation of ``inverse`` (see :meth:`_queries`)."""
-        if inverse is None:
             mean, cov = super()._regress(X, return_cov)
         else:
-            d = self.n_outputs_
-            coef, cond_cov, log_norm = _product_gmr_terms(
-                self._factor(inverse), d, self._row_log_const_
-            )
-            h, mu = _input_weights(coef, log_norm, X, d)
-            mean, cov = _moments(h, mu, cond_cov, return_cov)
-        if not np.isfinite(mean).all():
-            raise ValueError(_NOT_FINITE)
+            terms, reference = self._terms(frames, len(X))
+            mean, cov = _tp_product.regress(terms, reference, X, return_cov)
+        total = mean.sum() if cov is None else mean.sum() + cov.sum()
+        if not math.isfinite(total):
+            raise ValueError(_not_finite(X, frames))
         return mean, cov
 
     def predict_proba(self, X, frames=None) -> np.ndarray:
@@ -920,14 +684,13 @@ class TPGMM(BaseMixture):
             return super().predict_proba(X)
         X = fast_rows(self, X, self.n_features_in_)
         if frames is None and self.n_frames_ == 1:
-            return self._input_posterior(X)
-        factor = self._factor(self._check_frames(frames, X.shape[0])[1])
-        coef, _, log_norm = _product_gmr_terms(
-            factor, self.n_outputs_, self._row_log_const_
-        )
-        return np.ascontiguousarray(
-            _input_weights(coef, log_norm, X, self.n_outputs_)[0].T
-        )
+            proba = self._input_posterior(X)
+        else:
+            terms, _ = self._terms(frames, len(X))
+            proba = np.exp(_gmr.log_input_weights(terms, X)[0])
+        if not np.isfinite(proba).all():
+            raise ValueError(_not_finite(X, frames))
+        return proba
 
     def transform(self, X, frames=None) -> np.ndarray:
         """GMR mean and covariance in a situation, flattened for a Pipeline.
@@ -944,10 +707,7 @@ class TPGMM(BaseMixture):
         ndarray of shape (N, D + D**2)
             ``[mean, vec(cov)]``, names from :meth:`get_feature_names_out`.
         """
-        X, inverse = self._queries(X, frames)
-        if inverse is not None and len(X) == 1:  # the online lane
-            return self._one_query_rows(inverse, X[0])
-        mean, cov = self._regress_in(X, inverse, True)
+        mean, cov = self._regress_in(X, frames, True)
         return np.concatenate([mean, cov.reshape(len(cov), -1)], axis=1)
 
     def fit_transform(self, X, y=None, frames=None) -> np.ndarray:
@@ -984,14 +744,9 @@ class TPGMM(BaseMixture):
         """``log sum_k pi_k prod_j N(x | mu_k^(j),I, Sigma_k^(j),II)``, (N,)."""
         if self.n_frames_ == 1:
             return super()._input_log_marginal(X)
-        q = self.n_features_in_
-        mean = self.means_[:, :, :q]  # (K, P, q)
-        chol = _gauss.cholesky(self.covariances_[:, :, :q, :q])
-        inv_l = _gauss.inv_cholesky(chol)
-        log_det = _gauss.log_det_from_cholesky(chol)  # (K, P)
-        z = np.einsum("kpij,nkpj->nkpi", inv_l, X[:, None, None, :] - mean)
-        log_n = -0.5 * ((z**2).sum(-1) + log_det + q * _gauss.LOG_2PI)  # (N, K, P)
-        return logsumexp_rows(self._log_weights_ + log_n.sum(axis=-1))
+        return _tp_product.input_log_likelihood(
+            self._log_weights_, self.means_, self.covariances_, X
+        )
 
     def condition(
         self, X_in, in_features, out_features=None, frames=None
