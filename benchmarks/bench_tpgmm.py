@@ -6,8 +6,11 @@ Run from the repository root::
 
 Data: ``make_tp_demonstrations``, 10 demonstrations x 200 steps, 2 frames, 2-D
 outputs + time; K=5. Every comparison runs both sides in this one process,
-interleaved repeat by repeat, and prints medians, the min-max spread and the
-ratio of the medians next to the goal:
+interleaved repeat by repeat, and prints medians, the min-max spread and, for
+every figure, its ratio to an anchor timed in the same repeats: scikit-learn's
+``GaussianMixture.score_samples`` on one 4-D row, K = 10 (fitted on 500 rows).
+Ratios to the anchor hold across machines and loads; the script runs on any
+checkout (``PYTHONPATH=<tree>/src``), so two versions compare ratio by ratio:
 
 1. ``TPGMM.fit`` (default ``init_params='time'``, ``tol=1e-3``) on the local
    observations ``(2000, 2, 2)``, and ``GMM.fit`` on the same rows in global
@@ -19,13 +22,11 @@ ratio of the medians next to the goal:
    (PbDlib: 0.2-1 ms). For reference, the same with per-query (moving) frames
    ``(200, 2, 3, 3)``, and a per-step loop in the style of PbDlib (inverse
    covariances, product and GMR for each step and component).
-3. One online control tick with moving frames: new frames ``(1, 2, 3, 3)`` for
-   one query -> product -> GMR mean and covariance -> ``LQRImpedance`` gains.
-   Goal: <= 60 us. Its parts are also timed alone: ``transform`` (the row the
-   gains take), ``predict`` (mean and covariance) and ``gains``; the tick costs
-   a few microseconds more than ``transform`` + ``gains`` timed apart (measured:
-   two ``transform`` calls in a row cost twice one, ``transform`` then ``gains``
-   ~5 us more than their sum).
+3. The online control tick (the goal of issue 9): ``TPGMM.transform`` of one
+   query with constant frames, then ``LQRImpedance.transform``; D = 2, P = 2,
+   K = 5. Goal: <= 0.24x the anchor. For reference the tick with moving frames
+   (new frames ``(1, 2, 3, 3)`` every tick: product, GMR terms, GMR, gains) and
+   its parts: ``transform``, ``predict`` (mean and covariance), ``gains``.
 4. DTW between two 200-step 2-D trajectories: ``dtw_path`` (row-wise min-plus
    scan) against the scalar double loop over the same cost matrix; and
    ``dtw_align`` of the 10 demonstrations onto the first.
@@ -39,6 +40,7 @@ import warnings
 import numpy as np
 from _timing import blas_line, interleaved, median, spread
 from scipy.spatial.distance import cdist
+from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
 from skpbd.alignment import dtw_align, dtw_path
@@ -50,8 +52,39 @@ from skpbd.mixture import GMM, TPGMM
 K = 5
 
 
-def _report(name, times, goal=None, scale=1e3, unit="ms"):
+def _anchor():
+    """scikit-learn's ``GaussianMixture.score_samples`` on one 4-D row, K = 10."""
+    rng = np.random.default_rng(0)
+    gm = GaussianMixture(10, random_state=0).fit(rng.standard_normal((500, 4)))
+    row = rng.standard_normal((1, 4))
+    return lambda: gm.score_samples(row)
+
+
+ANCHOR = _anchor()
+
+
+def _timed(fns, repeat, number):
+    """:func:`interleaved` with the anchor as one more entry (called often enough
+    per repeat to take ~300 calls, and given per call)."""
+    calls = max(1, 300 // number)
+
+    def anchor():
+        for _ in range(calls):
+            ANCHOR()
+
+    times = interleaved({**fns, "anchor": anchor}, repeat=repeat, number=number)
+    times["anchor"] = [t / calls for t in times["anchor"]]
+    return times
+
+
+def _report(name, times, goal=None, scale=1e3, unit="ms", anchor=None, ratio_goal=None):
     line = f"  {name:<44} {spread(times, scale, unit)}"
+    if anchor is not None:
+        ratio = median(times) / median(anchor)
+        line += f"  = {ratio:.3g}x anchor"
+        if ratio_goal is not None:
+            ok = ratio <= ratio_goal
+            line += f"   goal <= {ratio_goal:g}x: {'met' if ok else 'NOT met'}"
     if goal is not None:
         ok = median(times) * scale <= goal
         line += f"   goal <= {goal:g} {unit}: {'met' if ok else 'NOT met'}"
@@ -70,7 +103,7 @@ def bench_fit(data, local, repeat):
     print("\n1. fit, 10 demos x 200 steps, 2 frames, 2-D + time, K=5")
     tp = TPGMM(K, random_state=0).fit(data.X, local)
     gmm = GMM(K, init_params="time", random_state=0).fit(data.X, data.y)
-    times = interleaved(
+    times = _timed(
         {
             "tpgmm": lambda: TPGMM(K, random_state=0).fit(data.X, local),
             "gmm": lambda: GMM(K, init_params="time", random_state=0).fit(
@@ -80,8 +113,11 @@ def bench_fit(data, local, repeat):
         repeat=repeat,
         number=3,
     )
-    _report(f"TPGMM.fit ({tp.n_iter_} EM iterations)", times["tpgmm"], goal=5.0)
-    _report(f"GMM.fit, same rows global ({gmm.n_iter_} iterations)", times["gmm"])
+    an = times["anchor"]
+    _report(f"TPGMM.fit ({tp.n_iter_} EM iterations)", times["tpgmm"], 5.0, anchor=an)
+    _report(
+        f"GMM.fit, same rows global ({gmm.n_iter_} iterations)", times["gmm"], anchor=an
+    )
     _ratio("GMM fit time / TPGMM fit time (same rows)", times["gmm"], times["tpgmm"])
     per_tp = [t / tp.n_iter_ for t in times["tpgmm"]]
     per_gmm = [t / gmm.n_iter_ for t in times["gmm"]]
@@ -142,9 +178,17 @@ def bench_reproduction(tp, data, repeat):
     mean, cov = tp.predict(t, frames, return_cov=True)
     err = max(np.abs(mean - ref_mean).max(), np.abs(cov - ref_cov).max())
     print(f"  max |skpbd - per-step loop| over means and covariances: {err:.1e}")
-    times = interleaved(
+    other = data.task.sample_frames(random_state=4)
+    state = {"n": 0}
+
+    def new_situation():  # alternate two situations: the product is rebuilt
+        state["n"] ^= 1
+        return tp.predict(t, (frames, other)[state["n"]], return_cov=True)
+
+    times = _timed(
         {
             "const": lambda: tp.predict(t, frames, return_cov=True),
+            "new": new_situation,
             "moving": lambda: tp.predict(t, moving, return_cov=True),
         },
         repeat=repeat,
@@ -153,25 +197,31 @@ def bench_reproduction(tp, data, repeat):
     loop = interleaved(
         {"loop": lambda: _loop_reproduction(tp, t, frames)}, repeat=repeat, number=1
     )["loop"]
-    _report("constant frames (2, 3, 3)", times["const"], 0.1)
-    _report("moving frames (200, 2, 3, 3)", times["moving"])
+    an = times["anchor"]
+    _report("constant frames (2, 3, 3)", times["const"], 0.1, anchor=an)
+    _report("  a new situation every call", times["new"], 0.1, anchor=an)
+    _report("moving frames (200, 2, 3, 3)", times["moving"], anchor=an)
     _report("per-step loop, PbDlib style (baseline)", loop)
     _ratio("speed-up over the per-step loop", loop, times["const"])
 
 
 def bench_tick(tp, data, repeat):
-    print("\n3. online tick: new frames -> product -> GMR -> LQR gains")
+    print("\n3. online tick: TPGMM.transform (one query) -> LQRImpedance")
     t = data.X[:200]
     lqr = LQRImpedance(control_cost=1e-2).fit(tp.transform(t[:5], data.situations[0]))
     rng = np.random.default_rng(0)
     queries = t[rng.integers(200, size=64)][:, None, :].copy()
     frames = data.task.sample_frames(64, random_state=3)[:, None].copy()
+    constant = data.task.sample_frames(random_state=1)
     state = {"n": 0}
 
-    def tick():
+    def tick():  # the goal: constant frames
         n = state["n"] = (state["n"] + 1) % 64
-        row = tp.transform(queries[n], frames[n])
-        return lqr.gains(row)
+        return lqr.transform(tp.transform(queries[n], constant))
+
+    def moving_tick():
+        n = state["n"] = (state["n"] + 1) % 64
+        return lqr.gains(tp.transform(queries[n], frames[n]))
 
     def predict_only():
         n = state["n"] = (state["n"] + 1) % 64
@@ -182,22 +232,27 @@ def bench_tick(tp, data, repeat):
         return tp.transform(queries[n], frames[n])
 
     row = tp.transform(queries[0], frames[0])
-    times = interleaved(
+    times = _timed(
         {
             "tick": tick,
+            "moving": moving_tick,
             "transform": transform_only,
             "predict": predict_only,
             "gains": lambda: lqr.gains(row),
         },
         # Many short repeats: the machine's speed drifts in spells of seconds,
-        # and the median of many 25 ms samples is the typical tick.
+        # and the median of many short samples is the typical tick.
         repeat=max(3 * repeat, 25),
-        number=500,
+        number=300,
     )
-    us = {"scale": 1e6, "unit": "us"}
-    _report("one tick (transform + gains)", times["tick"], 60, **us)
-    _report("  TPGMM.transform alone", times["transform"], **us)
-    _report("  TPGMM.predict alone", times["predict"], **us)
+    us = {"scale": 1e6, "unit": "us", "anchor": times["anchor"]}
+    _report("anchor: GaussianMixture.score_samples, 1 row", times["anchor"], **us)
+    _report(
+        "tick, constant frames (transform + LQR)", times["tick"], ratio_goal=0.24, **us
+    )
+    _report("tick, moving frames (transform + gains)", times["moving"], **us)
+    _report("  TPGMM.transform alone, moving frames", times["transform"], **us)
+    _report("  TPGMM.predict alone, moving frames", times["predict"], **us)
     _report("  LQRImpedance.gains alone", times["gains"], **us)
 
 
@@ -218,7 +273,7 @@ def bench_dtw(data, repeat):
     x, y = data.demos[0], data.demos[1]
     _, cost = dtw_path(x, y)
     assert abs(cost - _dtw_loop(x, y)) <= 1e-9 * cost
-    times = interleaved(
+    times = _timed(
         {
             "path": lambda: dtw_path(x, y),
             "loop": lambda: _dtw_loop(x, y),
@@ -227,8 +282,9 @@ def bench_dtw(data, repeat):
         repeat=repeat,
         number=5,
     )
-    _report("dtw_path (row scan, with backtracking)", times["path"])
-    _report("dtw_path, band=20", times["band"])
+    an = times["anchor"]
+    _report("dtw_path (row scan, with backtracking)", times["path"], anchor=an)
+    _report("dtw_path, band=20", times["band"], anchor=an)
     _report("scalar double loop, cost only (baseline)", times["loop"])
     _ratio("speed-up of dtw_path over the loop", times["loop"], times["path"])
     align = interleaved(

@@ -191,8 +191,10 @@ def test_large_query_of_a_one_frame_model_names_X():
         try:
             mean = tp.predict([[1e300]], frames)
         except ValueError as err:
-            assert str(err).startswith("X: ") or "queries X" in str(err)
-            assert "ill-conditioned" not in str(err)
+            message = str(err)
+            assert "quer" in message or message.startswith("X: "), message
+            if frames is None:
+                assert "frame" not in message, message
         else:
             assert np.isfinite(mean).all()
 

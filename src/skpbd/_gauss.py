@@ -307,16 +307,16 @@ def product(
     means = np.asarray(means, dtype=float)
     covs = np.asarray(covs, dtype=float)
     mean_axis = axis + 1 if axis < 0 else axis
-    chol = cholesky(covs, name="factor covariance")
-    inv_l = inv_cholesky(chol)
-    precisions = np.swapaxes(inv_l, -1, -2) @ inv_l
+    # Each factor's precision Sigma_p^{-1} = U U^T from U = L^{-T}, and the
+    # summed precision's factor, each from one LAPACK call.
+    _, inv_t, _ = _cholesky_with_inverse(covs, name="factor covariance")
+    precisions = inv_t @ np.swapaxes(inv_t, -1, -2)
     prec_sum = precisions.sum(axis=axis)
     info = np.einsum("...ij,...j->...i", precisions, means).sum(axis=mean_axis)
-    chol_sum = cholesky(prec_sum, name="summed precision")
-    inv_sum = inv_cholesky(chol_sum)
-    cov = np.swapaxes(inv_sum, -1, -2) @ inv_sum
+    _, inv_sum_t, _ = _cholesky_with_inverse(prec_sum, name="summed precision")
+    cov = inv_sum_t @ np.swapaxes(inv_sum_t, -1, -2)
     mean = np.einsum("...ij,...j->...i", cov, info)
-    return mean, symmetrize(cov)
+    return mean, cov
 
 
 def affine(
