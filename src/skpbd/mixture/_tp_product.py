@@ -138,9 +138,7 @@ def situation(
     """
     reference = frames[..., 0, :-1, -1].copy()  # origin of the first frame
     with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-        frame_means, frame_covs = frame_gaussians(
-            means, covariances, frames, reference
-        )
+        frame_means, frame_covs = frame_gaussians(means, covariances, frames, reference)
     try:
         mean, cov = _gauss.product(frame_means, frame_covs, axis=-3)
     except ValueError as err:

@@ -517,18 +517,10 @@ class TPGMM(BaseMixture):
             super()._after_fit()
 
     def _gmr_terms(self, in_idx, out_idx) -> _gmr.GMRTerms:
-        """GMR terms of the identity situation (every frame at the origin)."""
-        if self.n_frames_ == 1:
-            return _gmr.precompute(
-                self.weights_,
-                self.means_[:, 0],
-                self.covariances_[:, 0],
-                in_idx,
-                out_idx,
-            )
-        sit = self._situation(self._identity_frames())
+        """GMR terms of a one-frame model's identity situation (the only models
+        whose engine terms exist, see :meth:`_after_fit`)."""
         return _gmr.precompute(
-            sit.weights, sit.global_means(), sit.covariances, in_idx, out_idx
+            self.weights_, self.means_[:, 0], self.covariances_[:, 0], in_idx, out_idx
         )
 
     # ------------------------------------------- the situation (eq. 6.0.5-6.0.6)
