@@ -392,7 +392,8 @@ def test_defensive_errors_of_both_lanes(fitted):
         broken.weights_ = np.full_like(broken.weights_, np.nan)
         with (
             np.errstate(invalid="ignore"),
-            pytest.raises(ValueError, match="the prediction is not finite"),
+            # Raised by TPGMM's check of the result or by the GMR kernel itself.
+            pytest.raises(ValueError, match="not finite|overflows"),
         ):
             broken.predict(t[:n], _situation(), return_cov=True)
 
