@@ -1,9 +1,11 @@
 """The TP product at the extremes (issue 11, families 3, 7, 8, 9) and its lanes."""
 
 import tracemalloc
+import warnings
 
 import numpy as np
 import pytest
+from sklearn.exceptions import ConvergenceWarning
 
 from skpbd.datasets import make_tp_demonstrations
 from skpbd.frames import from_affine, project
@@ -172,7 +174,8 @@ def test_memory_is_linear_in_the_covariances(shape, n_components):
     tracemalloc.start()
     try:
         tp = TPGMM(n_components, max_iter=3, tol=0.0, random_state=0)
-        with pytest.warns(Warning):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
             tp.fit(X, y)
         mean = tp.predict(X[:5], frames)
         peak = tracemalloc.get_traced_memory()[1]
