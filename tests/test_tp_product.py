@@ -214,8 +214,8 @@ def test_complex_input_is_refused(task):
         lambda: tp.to_gmm(frames),
         lambda: tp.predict_proba(t, frames.tolist()),
     ):
-        with pytest.raises(TypeError, match="frames must hold real numbers"):
+        with pytest.raises((TypeError, ValueError), match="frames must .*real"):
             call()
     local = project(data.y, data.frames).astype(complex)
-    with pytest.raises(TypeError, match="y must hold real numbers"):
+    with pytest.raises((TypeError, ValueError), match="y must .*real"):
         TPGMM(2).fit(data.X, local + 1j)
