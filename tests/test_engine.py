@@ -546,3 +546,28 @@ def test_tpgmm_init_validation(tp_data, name, value, match):
 def test_tpgmm_init_params_are_parameters():
     params = TPGMM().get_params()
     assert params["means_init"] is None and params["precisions_init"] is None
+
+
+@pytest.mark.parametrize("model", ["gmm", "tp"])
+def test_a_complete_user_start_runs_no_clustering(model, tp_data, monkeypatch):
+    # As in scikit-learn: with weights, means and precisions all given, the
+    # initial responsibilities are never computed.
+    X, local = tp_data
+    weights, means, prec = _tp_start(tp_data)
+    if model == "gmm":
+        est = GMM(3, weights_init=weights, means_init=means[:, 0])
+        est.set_params(precisions_init=prec[:, 0])
+        y = local[:, 0]
+    else:
+        est = TPGMM(3, weights_init=weights, means_init=means)
+        est.set_params(precisions_init=prec)
+        y = local
+
+    def fail(*args):
+        raise AssertionError("clustered although every parameter was given")
+
+    monkeypatch.setattr(type(est), "_initial_resp", fail)
+    quiet(est, X, y)
+    est.set_params(precisions_init=None)
+    with pytest.raises(AssertionError, match="clustered"):
+        quiet(est, X, y)

@@ -238,6 +238,19 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         """Shape of ``means_`` for the data being fitted (default (K, D))."""
         return (self.n_components, self._n_joint)
 
+    def _user_init_complete(self) -> bool:
+        """Whether the user's initial parameters set every fitted parameter.
+
+        Then, as in scikit-learn, no responsibilities are computed to initialize
+        (no clustering runs). True when ``weights_init``, ``means_init`` and
+        ``precisions_init`` are all given; a model with other parameters (MFA's
+        loadings) has no ``precisions_init`` and always clusters.
+        """
+        return all(
+            getattr(self, name, None) is not None
+            for name in ("weights_init", "means_init", "precisions_init")
+        )
+
     def _apply_user_init(self) -> None:
         """Override the initial parameters with ``weights_init``/``means_init``."""
         if self.weights_init is not None:
@@ -454,7 +467,8 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         for init in range(n_init):
             self._verbose_print(1, f"Initialization {init}")
             if not resume:
-                self._init_from_resp(data, self._initial_resp(Z, rng))
+                if not self._user_init_complete():
+                    self._init_from_resp(data, self._initial_resp(Z, rng))
                 self._apply_user_init()
             if self.max_iter == 0:
                 # Initialization only, as in scikit-learn: no bound was computed,
