@@ -36,12 +36,8 @@ CASES = {
     ],
     "test_init": [{}],
     "test_gaussian_mixture_setting_best_params": [{}],
-    "test_init_means_not_duplicated": [
-        {"init_params": i} for i in INITS
-    ],
-    "test_means_for_all_inits": [
-        {"init_params": i} for i in INITS
-    ],
+    "test_init_means_not_duplicated": [{"init_params": i} for i in INITS],
+    "test_means_for_all_inits": [{"init_params": i} for i in INITS],
     "test_max_iter_zero": [{}],
     "test_gaussian_mixture_precisions_init_diag": [{}],
     "test_gaussian_mixture_single_component_stable": [{}],
