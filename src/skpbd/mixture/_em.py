@@ -28,6 +28,7 @@ import scipy.sparse
 from sklearn.base import BaseEstimator, DensityMixin, TransformerMixin
 from sklearn.cluster import KMeans, kmeans_plusplus
 from sklearn.exceptions import ConvergenceWarning
+from sklearn.metrics import pairwise_distances_argmin
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted, validate_data
 
@@ -352,8 +353,8 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
                 labels = KMeans(n_clusters=k, n_init=1, random_state=rng).fit(M).labels_
             else:
                 centers, _ = kmeans_plusplus(M, k, random_state=rng)
-                d2 = ((M[:, None, :] - centers[None, :, :]) ** 2).sum(-1)
-                labels = d2.argmin(axis=1)
+                # Nearest seed, in blocks of samples (no (N, K, D) temporary).
+                labels = pairwise_distances_argmin(M, centers)
         resp[np.arange(n), labels] = 1.0
         return resp
 
