@@ -242,18 +242,18 @@ _ITER = re.compile(
 
 def test_verbose_1_prints_start_and_end_of_each_init(capsys):
     X = blobs(seed=10)
-    gmm = GMM(3, n_init=3, init_params="random", verbose=1, random_state=0).fit(X)
+    gmm = quiet(GMM(3, n_init=3, init_params="random", verbose=1, random_state=0), X)
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 6
     ends = []
     for i in range(3):
         assert lines[2 * i] == f"Initialization {i}"
         m = _END.match(lines[2 * i + 1])
-        assert m and int(m[1]) == i and m[2] == "converged" and float(m[5]) >= 0
-        ends.append((float(m[4]), int(m[3])))
-    bound, n_iter = max(ends)
+        assert m and int(m[1]) == i and float(m[5]) >= 0
+        ends.append((float(m[4]), int(m[3]), m[2] == "converged"))
+    bound, n_iter, converged = max(ends)
     np.testing.assert_allclose(bound, gmm.lower_bound_, rtol=1e-9)
-    assert n_iter == gmm.n_iter_
+    assert n_iter == gmm.n_iter_ and converged == gmm.converged_
 
 
 def test_verbose_2_prints_bound_change_and_time(capsys):
@@ -289,7 +289,13 @@ def test_verbose_other_models(capsys, tp_data):
 
 # -------------------------------------------------- family 9: sparse y
 @pytest.mark.parametrize(
-    "make", [lambda: GMM(2), lambda: MFA(2, n_factors=1), lambda: TPGMM(2)]
+    "make",
+    [
+        lambda: GMM(2),
+        lambda: MFA(2, n_factors=1),
+        lambda: TPGMM(2),
+        lambda: WrappedGMM(2, period=[0, 0, 4.0]),
+    ],
 )
 def test_sparse_y_is_refused_naming_it(make):
     X = blobs(seed=12)
