@@ -104,7 +104,8 @@ default='kmeans'
     means_init : array-like of shape (K, D), default=None
     precisions_init : array-like, default=None
         User initial parameters, as in ``GaussianMixture`` (precisions shaped by
-        ``covariance_type``: (K, D, D), (K, D), (D, D) or (K,)).
+        ``covariance_type``: (K, D, D), (K, D), (D, D) or (K,); symmetric positive
+        definite). When all three are given, no clustering runs.
     random_state : int, RandomState instance or None, default=None
     warm_start : bool, default=False
         Continue from the previous fit's parameters and lower bound (with one
