@@ -28,6 +28,7 @@ import scipy.sparse
 from sklearn.base import BaseEstimator, DensityMixin, TransformerMixin
 from sklearn.cluster import KMeans, kmeans_plusplus
 from sklearn.exceptions import ConvergenceWarning
+from sklearn.metrics import pairwise_distances_argmin
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted, validate_data
 
@@ -264,6 +265,19 @@ class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
         """Shape of ``means_`` for the data being fitted (default (K, D))."""
         return (self.n_components, self._n_joint)
 
+    def _user_init_complete(self) -> bool:
+        """Whether the user's initial parameters set every fitted parameter.
+
+        Then, as in scikit-learn, no responsibilities are computed to initialize
+        (no clustering runs). True when ``weights_init``, ``means_init`` and
+        ``precisions_init`` are all given; a model with other parameters (MFA's
+        loadings) has no ``precisions_init`` and always clusters.
+        """
+        return all(
+            getattr(self, name, None) is not None
+            for name in ("weights_init", "means_init", "precisions_init")
+        )
+
     def _apply_user_init(self) -> None:
         """Override the initial parameters with ``weights_init``/``means_init``."""
         if self.weights_init is not None:
@@ -365,8 +379,8 @@ class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
                 labels = KMeans(n_clusters=k, n_init=1, random_state=rng).fit(M).labels_
             else:
                 centers, _ = kmeans_plusplus(M, k, random_state=rng)
-                d2 = ((M[:, None, :] - centers[None, :, :]) ** 2).sum(-1)
-                labels = d2.argmin(axis=1)
+                # Nearest seed, in blocks of samples (no (N, K, D) temporary).
+                labels = pairwise_distances_argmin(M, centers)
         resp[np.arange(n), labels] = 1.0
         return resp
 
@@ -492,7 +506,8 @@ class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
         for init in range(n_init):
             self._verbose_print(1, f"Initialization {init}")
             if not resume:
-                self._init_from_resp(data, self._initial_resp(Z, rng))
+                if not self._user_init_complete():
+                    self._init_from_resp(data, self._initial_resp(Z, rng))
                 self._apply_user_init()
             if self.max_iter == 0:
                 # Initialization only, as in scikit-learn: no bound was computed,
