@@ -23,12 +23,16 @@ from ._stats import FrameData
 
 __all__ = ["e_step", "log_likelihood", "log_prob_blocks", "weighted_log_prob"]
 
+_SQRT_HALF = float(np.sqrt(0.5))
+_TINY = float(np.finfo(float).tiny)
+
 
 def log_prob_blocks(
     data: FrameData,
     weights: np.ndarray,
     means: np.ndarray,
     precisions_cholesky: np.ndarray,
+    out: np.ndarray,
 ) -> Iterator[tuple[slice, np.ndarray]]:
     """Yield ``(columns, log pi_k + sum_j log N(z_j | mu_kj, Sigma_kj))``.
 
@@ -40,62 +44,75 @@ def log_prob_blocks(
     means : ndarray of shape (K, P, Dj) (or (K, Dj) for one frame)
     precisions_cholesky : ndarray of shape (K, P, Dj, Dj) (or (K, Dj, Dj))
         ``U`` with ``U U^T`` the precision.
+    out : ndarray of shape (K, N)
+        C-contiguous; receives the log-probabilities.
 
     Yields
     ------
     columns : slice
         The samples of the block.
     block : ndarray of shape (K, block)
-        A fresh array, the caller may overwrite it.
+        ``out[:, columns]``, which the caller may overwrite (normalize in place).
     """
     aug = data.augmented
     p, d, n = data.n_frames, data.dim, data.n_samples
     k = len(weights)
     u = precisions_cholesky.reshape(k, p, d, d)
     centre = means.reshape(k, p, d) - data.shift
-    # Rows U^T / sqrt(2) and a last column -U^T (mu - c) / sqrt(2), per frame,
-    # so that the squares sum to half the Mahalanobis distances.
-    u_aug = np.empty((p, k, d, d + 1))
-    u_aug[..., :d] = np.swapaxes(u, -1, -2).transpose(1, 0, 2, 3)
-    u_aug[..., d] = -np.einsum("kpd,kpde->pke", centre, u)
-    u_aug *= np.sqrt(0.5)
-    u_aug = u_aug.reshape(p, k * d, d + 1)
-    log_det_prec = 2.0 * np.log(np.abs(np.diagonal(u, axis1=-2, axis2=-1))).sum(
-        axis=(1, 2)
-    )
-    with np.errstate(divide="ignore"):
-        log_w = np.log(weights)
+    # Rows U_kj^T / sqrt(2), in frame j's block of columns, and -U_kj^T (mu_kj -
+    # c_j) / sqrt(2) in that frame's column of ones, so that the squares of
+    # the rows of one component sum to half its Mahalanobis distance summed
+    # over the frames. One (K P Dj, P (Dj + 1)) matrix, zero off the frame
+    # blocks: a single GEMM per block of samples (for P = 1, GMM's product).
+    u_t = np.swapaxes(u, -1, -2)
+    offset = -np.einsum("kpd,kpde->kpe", centre, u)  # -U^T (mu - c)
+    if p == 1:
+        u_aug = np.empty((k, d, d + 1))
+        u_aug[..., :d] = u_t[:, 0]
+        u_aug[..., d] = offset[:, 0]
+    else:
+        u_aug = np.zeros((k, p, d, p, d + 1))
+        for j in range(p):  # frames, not samples
+            u_aug[:, j, :, j, :d] = u_t[:, j]
+            u_aug[:, j, :, j, d] = offset[:, j]
+    u_aug *= _SQRT_HALF
+    u_aug = u_aug.reshape(k * p * d, p * (d + 1))
+    z_aug = aug.reshape(p * (d + 1), n)
+    log_det_prec = 2.0 * np.log(np.diagonal(u, axis1=-2, axis2=-1)).sum(axis=(1, 2))
+    # Zero weights (weights_init may hold them) give -708 instead of -inf: the
+    # same responsibilities, as the normalization clips at EXP_FLOOR anyway.
+    log_w = np.log(np.maximum(weights, _TINY))
     const = (log_w + 0.5 * (log_det_prec - p * d * _gauss.LOG_2PI))[:, None]
     step = max(256, BLOCK_ELEMENTS // (k * p * d))
+    proj_all = data.work("projection", (k * p * d, min(step, n)))
     for start in range(0, n, step):
         cols = slice(start, start + step)
-        if p == 1:
-            proj = u_aug[0] @ aug[0, :, cols]
-        else:
-            proj = np.matmul(u_aug, aug[:, :, cols])
+        z_block = z_aug[:, cols]
+        proj = np.matmul(u_aug, z_block, out=proj_all[:, : z_block.shape[1]])
         np.square(proj, out=proj)
-        half_maha = np.add.reduce(proj.reshape(p, k, d, -1), axis=2)
-        half_maha = half_maha[0] if p == 1 else np.add.reduce(half_maha, axis=0)
-        yield cols, np.subtract(const, half_maha, out=half_maha)
+        block = out[:, cols]
+        np.add.reduce(proj.reshape(k, p * d, -1), axis=1, out=block)
+        yield cols, np.subtract(const, block, out=block)
 
 
 def weighted_log_prob(data: FrameData, *params: np.ndarray) -> np.ndarray:
     """``log pi_k + log p(z | k)`` (eq. 2.0.5, 6.0.1), (N, K).
 
-    ``params`` are those of :func:`log_prob_blocks`. A Fortran-ordered view of
-    (K, N) blocks, so that reductions over components run along contiguous
-    memory.
+    ``params`` are ``(weights, means, precisions_cholesky)`` of
+    :func:`log_prob_blocks`. A Fortran-ordered view of a fresh (K, N) array,
+    so that reductions over components run along contiguous memory.
     """
     out = np.empty((len(params[0]), data.n_samples))
-    for cols, block in log_prob_blocks(data, *params):
-        out[:, cols] = block
+    for _ in log_prob_blocks(data, *params, out):
+        pass
     return out.T
 
 
 def log_likelihood(data: FrameData, *params: np.ndarray) -> np.ndarray:
     """``log p(z)`` per sample (eq. 2.0.2), (N,), normalized block by block."""
     out = np.empty(data.n_samples)
-    for cols, block in log_prob_blocks(data, *params):
+    work = data.work("responsibilities", (len(params[0]), data.n_samples))
+    for cols, block in log_prob_blocks(data, *params, work):
         total, peak = exp_normalize_columns(block)
         out[cols] = np.log(total) + peak
     return out
@@ -104,13 +121,15 @@ def log_likelihood(data: FrameData, *params: np.ndarray) -> np.ndarray:
 def e_step(data: FrameData, *params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Log-normalizer (N,) and responsibilities (N, K) (eq. 2.0.5), blocked.
 
-    ``params`` are those of :func:`log_prob_blocks`; the responsibilities are
-    the transposed view of a C-ordered (K, N) array.
+    ``params`` are ``(weights, means, precisions_cholesky)``. The
+    responsibilities are the transposed view of a (K, N) work array of
+    ``data``, kept between EM iterations (fresh pages cost more than the
+    normalization): valid until the next E-step on the same data.
     """
     log_norm = np.empty(data.n_samples)
-    resp = np.empty((len(params[0]), data.n_samples))
-    for cols, block in log_prob_blocks(data, *params):
+    resp = data.work("responsibilities", (len(params[0]), data.n_samples))
+    for cols, block in log_prob_blocks(data, *params, resp):
         total, peak = exp_normalize_columns(block)
         log_norm[cols] = np.log(total) + peak
-        np.divide(block, total, out=resp[:, cols])
+        block /= total
     return log_norm, resp.T

@@ -8,8 +8,9 @@ r_nk``, mean ``m_k = sum_n r_nk x_n / n_k`` and covariance ``C_k = sum_n r_nk
 centred form, never as raw second moments, so that they stay accurate far from
 the origin and combine without cancellation:
 
-* :func:`accumulate` computes them from data and responsibilities, in blocks of
-  samples that fit in cache, with one matrix product per block;
+* :func:`accumulate` computes them from data and responsibilities with two
+  matrix products (no array of per-sample, per-component matrices; the
+  cancellation fallback runs in cache-sized blocks of samples);
 * :func:`add` merges two statistics (two blocks of data, two workers of a
   distributed EM, the running and the new statistic of online EM): the
   statistic of two halves of the data, added, is that of the whole to round-off;
@@ -23,6 +24,7 @@ last, one block of rows per frame (one frame for a plain GMM).
 
 from __future__ import annotations
 
+from functools import cache
 from typing import NamedTuple
 
 import numpy as np
@@ -41,6 +43,7 @@ __all__ = [
 ]
 
 COVARIANCE_TYPES = ("full", "diag", "tied", "spherical")
+_TINY = float(np.finfo(float).tiny)  # a spread of 0 still flags any offset mean
 
 
 class FrameData:
@@ -96,6 +99,53 @@ class FrameData:
         self.shift = np.empty((p, dj))
         self.shift[:, :q] = mean[:q]
         self.shift[:, q:] = mean[q:].reshape(p, d)
+        self._products: dict[bool, np.ndarray] = {}
+        self._work: dict[str, np.ndarray] = {}
+
+    def work(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        """A work array of the E-step, kept between EM iterations.
+
+        Re-allocating the (K, N) responsibilities and the projection buffer at
+        every iteration costs page faults that, for a few thousand samples,
+        took longer than the normalization itself (measured).
+        """
+        arr = self._work.get(name)
+        if arr is None or arr.shape != shape:
+            arr = self._work[name] = np.empty(shape)
+        return arr
+
+    def products(self, diagonal: bool = False) -> np.ndarray:
+        """Second-moment features of every sample, built on first use and kept.
+
+        Parameters
+        ----------
+        diagonal : bool, default=False
+            Only the squares ``z_a^2``.
+
+        Returns
+        -------
+        ndarray of shape (P, T, N)
+            ``z_a z_b`` for ``b >= a`` (row-major upper triangle, ``T = Dj (Dj
+            + 1) / 2``), or ``z_a^2`` (``T = Dj``). Kept because EM multiplies
+            the same features by new responsibilities in every M-step: one
+            GEMM with them gives every component's scatter (the O(N Dj^2)
+            memory of the fit).
+        """
+        if diagonal not in self._products:
+            z = self.centered
+            if diagonal:
+                feats = np.square(z)
+            else:
+                dj = self.dim
+                feats = np.empty((self.n_frames, dj * (dj + 1) // 2, self.n_samples))
+                row = 0
+                for a in range(dj):  # a block of rows per a: z_a z_b, b >= a
+                    np.multiply(
+                        z[:, a : a + 1], z[:, a:], out=feats[:, row : row + dj - a]
+                    )
+                    row += dj - a
+            self._products[diagonal] = feats
+        return self._products[diagonal]
 
 
 class MomentStats(NamedTuple):
@@ -139,37 +189,31 @@ class MomentStats(NamedTuple):
         return self.origin + self.mean
 
 
-def _second_moments(
+@cache
+def _full_from_upper(dim: int) -> np.ndarray:
+    """For every entry of a ``dim x dim`` symmetric matrix (row-major), its
+    position in the row-major upper triangle of :meth:`FrameData.products`."""
+    i, j = np.triu_indices(dim)
+    position = np.empty((dim, dim), dtype=np.intp)
+    position[i, j] = position[j, i] = np.arange(len(i))
+    return position.ravel()
+
+
+def _moment_sums(
     data: FrameData, r: np.ndarray, diagonal: bool
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted sums of ``[z, 1]`` (K, P, Dj + 1) and of ``z_a z_b`` for the
-    upper triangle (K, P, T), or of ``z_a^2`` (K, P, Dj) when ``diagonal``.
+    """Weighted sums of ``[z, 1]`` (K, P, Dj + 1) and of the second-moment
+    features (K, P, T) of :meth:`FrameData.products`; ``r`` is (K, N).
 
-    The products are formed per block of samples in a scratch array that stays
-    in cache (no (N, Dj^2) array is kept) and summed by one matrix product per
-    block; ``r`` is (K, N).
+    Two matrix products with the samples as the inner dimension; BLAS blocks
+    them for the cache.
     """
     p, dj, n = data.centered.shape
     k = r.shape[0]
     first = (r @ data.augmented.reshape(p * (dj + 1), n).T).reshape(k, p, dj + 1)
-    t = dj if diagonal else dj * (dj + 1) // 2
-    second = np.zeros((k, p * t))
-    step = max(256, BLOCK_ELEMENTS // (p * t))
-    scratch = np.empty((p, t, min(step, n)))
-    z = data.centered
-    for start in range(0, n, step):
-        stop = min(start + step, n)
-        zb = z[:, :, start:stop]
-        buf = scratch[:, :, : stop - start]
-        if diagonal:
-            np.square(zb, out=buf)
-        else:
-            row = 0
-            for a in range(dj):
-                np.multiply(zb[:, a : a + 1], zb[:, a:], out=buf[:, row : row + dj - a])
-                row += dj - a
-        second += r[:, start:stop] @ buf.reshape(p * t, -1).T
-    return first, second.reshape(k, p, t)
+    feats = data.products(diagonal)
+    second = (r @ feats.reshape(-1, n).T).reshape(k, p, -1)
+    return first, second
 
 
 def accumulate(
@@ -177,8 +221,9 @@ def accumulate(
 ) -> MomentStats:
     """The statistic of data weighted by responsibilities (eq. 2.0.6-2.0.8).
 
-    One-pass moments about the data centre ``data.shift``, from one matrix
-    product per cache-sized block of samples; components (and frames) whose
+    One-pass moments about the data centre ``data.shift``, from two matrix
+    products of the responsibilities with the data's features (built once per
+    data and kept, see :meth:`FrameData.products`); components (and frames) whose
     mean is so far from that centre, relative to their spread, that the
     one-pass covariance would cancel (``CANCELLATION_LIMIT``) are recomputed
     from centred differences, also block by block.
@@ -210,7 +255,7 @@ def accumulate(
     r = resp.T
     p, dj, _ = data.centered.shape
     k = r.shape[0]
-    first, second = _second_moments(data, r, diagonal)
+    first, second = _moment_sums(data, r, diagonal)
     count = r.sum(axis=1)
     nk = count + TINY_COUNT
     means_c = first[:, :, :dj] / nk[:, None, None]
@@ -219,17 +264,15 @@ def accumulate(
         cov = second - means_c**2
         var = cov
     else:
-        i, j = np.triu_indices(dj)
-        cov = np.empty((k, p, dj, dj))
-        cov[..., i, j] = second
-        cov[..., j, i] = second
+        cov = np.take(second, _full_from_upper(dj), axis=2).reshape(k, p, dj, dj)
         cov -= means_c[..., :, None] * means_c[..., None, :]
         var = np.diagonal(cov, axis1=-2, axis2=-1)
-    spread = np.maximum(var, 0.0) + np.finfo(float).tiny
-    kk, pp = np.nonzero((means_c**2 > CANCELLATION_LIMIT * spread).any(axis=-1))
+    spread = np.maximum(var, _TINY)
+    kk, pp = np.nonzero((np.square(means_c) > CANCELLATION_LIMIT * spread).any(-1))
     if kk.size:
-        cov[kk, pp] = _centred_scatter(data, r, kk, pp, means_c[kk, pp], diagonal)
-        cov[kk, pp] /= nk[kk].reshape((-1,) + (1,) * (cov.ndim - 2))
+        exact = _centred_scatter(data, r, kk, pp, means_c[kk, pp], diagonal)
+        exact /= nk[kk].reshape((-1,) + (1,) * (exact.ndim - 1))
+        cov[kk, pp] = exact if diagonal else _gauss.symmetrize(exact)
     if diagonal:
         np.maximum(cov, 0.0, out=cov)
     return MomentStats(count, means_c, cov, data.shift[None])
@@ -358,7 +401,9 @@ def m_step(
     means : ndarray of shape (K, *G, D)
         ``origin + mean``.
     covariances : ndarray of shape (K, *G, D, D)
-        Full matrices whatever ``covariance_type``.
+        Full matrices whatever ``covariance_type``; symmetric when the
+        statistic's covariances are (those of :func:`accumulate` and
+        :func:`add` are, exactly).
     """
     nk = stats.count + TINY_COUNT
     d = stats.mean.shape[-1]
@@ -379,7 +424,7 @@ def m_step(
         cov = np.broadcast_to(pooled, stats.cov.shape)
     else:
         cov = stats.cov
-    cov = _gauss.tikhonov(_gauss.symmetrize(cov), reg_covar)
+    cov = _gauss.tikhonov(cov, reg_covar)  # a copy: the statistic is kept
     if eigenvalue_floor is not None:
         cov = _gauss.eigenvalue_floor(cov, eigenvalue_floor)
     return nk / nk.sum(), stats.location, cov
