@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
+from sklearn.utils import check_random_state
+from sklearn.utils.validation import validate_data
 
 from .. import _gauss
 from .._validation import check_array_finite, check_choice, check_real
@@ -58,6 +60,15 @@ class GMM(BaseMixture):
         1 prints the initializations and iterations, 2 adds timings.
     verbose_interval : int, default=10
         Iterations between two printed lines.
+    learning_decay : float, default=0.7
+        ``kappa`` in (0.5, 1] of the step size ``rho_t = (t + t0) ** -kappa`` of
+        :meth:`partial_fit` (stepwise EM, Cappe & Moulines 2009).
+    learning_offset : float, default=10.0
+        ``t0 >= 0`` of that schedule; larger values slow the early steps.
+    forgetting : float, default=0.0
+        Lower bound in [0, 1) on the step size of :meth:`partial_fit`. A positive
+        value keeps adapting forever (the weight of a chunk decays by ``1 -
+        forgetting`` per later chunk), so the model tracks a skill that drifts.
 
     Attributes
     ----------
@@ -109,6 +120,9 @@ class GMM(BaseMixture):
         warm_start=False,
         verbose=0,
         verbose_interval=10,
+        learning_decay=0.7,
+        learning_offset=10.0,
+        forgetting=0.0,
     ):
         self.n_components = n_components
         self.covariance_type = covariance_type
@@ -126,6 +140,9 @@ class GMM(BaseMixture):
         self.warm_start = warm_start
         self.verbose = verbose
         self.verbose_interval = verbose_interval
+        self.learning_decay = learning_decay
+        self.learning_offset = learning_offset
+        self.forgetting = forgetting
 
     @classmethod
     def from_parameters(
@@ -192,6 +209,110 @@ class GMM(BaseMixture):
         gmm._after_fit()
         return gmm
 
+    # ------------------------------------------------------------ online EM
+    def fit(self, X, y=None):
+        """Estimate the parameters by EM from scratch (see :class:`BaseMixture`);
+        a running :meth:`partial_fit` is discarded."""
+        self.__dict__.pop("_stream_", None)
+        return super().fit(X, y)
+
+    def partial_fit(self, X, y=None):
+        """One step of stepwise EM on a chunk of data (Cappe & Moulines 2009).
+
+        The model keeps a running statistic ``S`` (weighted counts, means and
+        covariances per sample, :mod:`skpbd.mixture._stats`). Each call takes an
+        E-step on the chunk with the current parameters, mixes its statistic
+        ``s`` in as ``S <- (1 - rho_t) S + rho_t s`` with ``rho_t = max((t +
+        learning_offset) ** -learning_decay, forgetting)``, and runs the M-step
+        from ``S``. The first call (on a model that is not fitted) initializes
+        the parameters from its chunk with ``init_params`` (or ``weights_init``,
+        ``means_init``, ``precisions_init``); a model fitted by :meth:`fit`
+        continues from its parameters. :meth:`fit` starts over.
+
+        Parameters
+        ----------
+        X : array-like of shape (N, n_features)
+        y : array-like of shape (N,) or (N, n_outputs), default=None
+            As in :meth:`fit`; every call must use the same columns.
+
+        Returns
+        -------
+        self : object
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from skpbd.mixture import GMM
+        >>> rng = np.random.default_rng(0)
+        >>> X = np.r_[rng.normal(size=(3000, 2)), rng.normal(size=(3000, 2)) + 5]
+        >>> gmm = GMM(2, random_state=0)
+        >>> for chunk in np.array_split(rng.permutation(X), 30):
+        ...     gmm = gmm.partial_fit(chunk)
+        >>> np.sort(gmm.means_[:, 0]).round(1)
+        array([0., 5.])
+        """
+        stream = getattr(self, "_stream_", None)
+        if stream is None and not hasattr(self, "converged_"):
+            Z = self._fit_data(X, y)
+            self._check_common_params(Z.shape[0])
+            self._check_stream_params(Z)
+            data = self._em_data(Z)
+            rng = check_random_state(self.random_state)
+            self._init_from_resp(data, self._initial_resp(Z, rng))
+            self._apply_user_init()
+        else:
+            Z = self._stream_rows(X, y)
+            self._check_stream_params(Z)
+            data = self._em_data(Z)
+        step = 0 if stream is None else stream[0]
+        log_norm, resp = self._e_step(data)
+        chunk = _stats.scale(
+            _stats.accumulate(data, resp, diagonal=self._diagonal_stats),
+            1.0 / Z.shape[0],
+        )
+        if stream is None:
+            running = chunk
+        else:
+            rho = max(
+                (step + self.learning_offset) ** -self.learning_decay, self.forgetting
+            )
+            running = _stats.add(
+                _stats.scale(stream[1], 1.0 - rho), _stats.scale(chunk, rho)
+            )
+        self._m_step_from_stats(running)
+        self._stream_ = (step + 1, running)
+        self.n_iter_ = step + 1
+        self.lower_bound_ = float(log_norm.mean())
+        self.converged_ = False
+        self._after_fit()
+        return self
+
+    def _check_stream_params(self, Z) -> None:
+        self._check_model_params(Z)
+        decay = check_real(self.learning_decay, "learning_decay", low=0.5, strict=True)
+        if decay > 1.0:
+            raise ValueError(f"learning_decay must be in (0.5, 1]; got {decay!r}.")
+        check_real(self.learning_offset, "learning_offset", low=0.0)
+        forgetting = check_real(self.forgetting, "forgetting", low=0.0)
+        if forgetting >= 1.0:
+            raise ValueError(f"forgetting must be in [0, 1); got {forgetting!r}.")
+
+    def _stream_rows(self, X, y) -> np.ndarray:
+        """A later chunk of :meth:`partial_fit`, checked against the first."""
+        X = validate_data(self, X, reset=False, dtype=np.float64)
+        if not self.n_outputs_:
+            if y is not None:
+                raise ValueError(
+                    "y was given, but the model was fitted on X alone (no outputs)."
+                )
+            return X
+        if y is None:
+            raise ValueError(
+                f"y is required: the model was fitted with {self.n_outputs_} "
+                "output column(s)."
+            )
+        return self._joint_rows(X, y)
+
     # ----------------------------------------------------------------- hooks
     def _check_model_params(self, Z):
         check_choice(self.covariance_type, "covariance_type", COVARIANCE_TYPES)
@@ -228,10 +349,17 @@ class GMM(BaseMixture):
                 np.swapaxes(inv_factor, -1, -2) @ inv_factor, factor, p
             )
 
+    @property
+    def _diagonal_stats(self) -> bool:
+        return self.covariance_type in ("diag", "spherical")
+
     def _m_step(self, data, resp):
         """M-step from the weighted statistics (eq. 2.0.6-2.0.8, 2.1.1-2.1.2)."""
-        diagonal = self.covariance_type in ("diag", "spherical")
-        stats = _stats.accumulate(data, resp, diagonal=diagonal)
+        self._m_step_from_stats(
+            _stats.accumulate(data, resp, diagonal=self._diagonal_stats)
+        )
+
+    def _m_step_from_stats(self, stats: _stats.MomentStats) -> None:
         weights, means, cov = _stats.m_step(
             stats, self.covariance_type, self.reg_covar, self.eigenvalue_floor
         )

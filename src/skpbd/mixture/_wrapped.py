@@ -66,11 +66,13 @@ class WrappedGMM(GMM):
         offsets are accepted.
     covariance_type, reg_covar, eigenvalue_floor, max_iter, tol, n_init, \
 init_params, init_column, weights_init, means_init, precisions_init, \
-random_state, warm_start, verbose, verbose_interval
-        As in :class:`~skpbd.mixture.GMM`. The ``'kmeans'`` and ``'k-means++'``
-        initializations cluster periodic columns through their embedding on a
-        circle of the same circumference, so clusters that straddle the wrap stay
-        whole; ``means_init`` is wrapped into one period.
+random_state, warm_start, verbose, verbose_interval, learning_decay, \
+learning_offset, forgetting
+        As in :class:`~skpbd.mixture.GMM`; :meth:`partial_fit` (stepwise EM)
+        supports models without periodic columns only. The ``'kmeans'`` and
+        ``'k-means++'`` initializations cluster periodic columns through their
+        embedding on a circle of the same circumference, so clusters that
+        straddle the wrap stay whole; ``means_init`` is wrapped into one period.
 
     Attributes
     ----------
@@ -136,6 +138,9 @@ n_outputs_
         warm_start=False,
         verbose=0,
         verbose_interval=10,
+        learning_decay=0.7,
+        learning_offset=10.0,
+        forgetting=0.0,
     ):
         super().__init__(
             n_components,
@@ -154,6 +159,9 @@ n_outputs_
             warm_start=warm_start,
             verbose=verbose,
             verbose_interval=verbose_interval,
+            learning_decay=learning_decay,
+            learning_offset=learning_offset,
+            forgetting=forgetting,
         )
         self.period = period
         self.n_tiles = n_tiles
@@ -177,6 +185,15 @@ n_outputs_
                 "columns as periodic in period."
             )
         self.lattice_ = lattice(self.period_, self._n_tiles)
+
+    def _check_stream_params(self, Z) -> None:
+        super()._check_stream_params(Z)
+        if self._periodic:
+            raise NotImplementedError(
+                "partial_fit of a WrappedGMM with periodic columns is not "
+                "implemented (its lattice statistics are taken in a chart around "
+                "the current means); use fit, or period=None."
+            )
 
     def _em_data(self, Z):
         return wrap(Z, self.period_) if self._periodic else super()._em_data(Z)
