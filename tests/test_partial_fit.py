@@ -124,9 +124,12 @@ def test_forgetting_tracks_a_drifting_stream():
     assert tracking.score(latest) > frozen.score(latest) + 0.1
 
 
-def test_wrapped_partial_fit_refuses_periodic_columns_clearly():
+def test_wrapped_partial_fit_only_without_periodic_columns():
     X = np.random.default_rng(6).uniform(0, 6, size=(200, 2))
-    with pytest.raises(NotImplementedError, match="periodic"):
-        WrappedGMM(2, period=[2 * np.pi, None]).partial_fit(X)
+    periodic = WrappedGMM(2, period=[2 * np.pi, None])
+    assert not hasattr(periodic, "partial_fit")
+    with pytest.raises(AttributeError, match="partial_fit"):
+        periodic.partial_fit(X)
+    assert hasattr(WrappedGMM(2, period=[None, 0.0]), "partial_fit")
     model = WrappedGMM(2, random_state=0).partial_fit(X)  # no period: a GMM
     assert np.isfinite(model.score(X))

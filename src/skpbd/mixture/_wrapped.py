@@ -7,6 +7,7 @@ The density and its EM kernels are in :mod:`._wrapped_density`; wrapped GMR in
 from __future__ import annotations
 
 import numpy as np
+from sklearn.utils.metaestimators import available_if
 from sklearn.utils.validation import check_is_fitted
 
 from .._numeric import TINY_COUNT
@@ -186,14 +187,24 @@ n_outputs_
             )
         self.lattice_ = lattice(self.period_, self._n_tiles)
 
-    def _check_stream_params(self, Z) -> None:
-        super()._check_stream_params(Z)
-        if self._periodic:
-            raise NotImplementedError(
-                "partial_fit of a WrappedGMM with periodic columns is not "
-                "implemented (its lattice statistics are taken in a chart around "
-                "the current means); use fit, or period=None."
-            )
+    def _without_periodic_columns(self) -> bool:
+        period = self.period
+        values = [period] if np.ndim(period) == 0 else list(period)
+        return all(v is None or v == 0 for v in values)
+
+    # Stepwise EM needs statistics that merge across chunks; the lattice
+    # statistics are taken in a chart around the current means, which moves
+    # (and wraps) between chunks. Until their merge wraps its deltas, only a
+    # model without periodic columns (a GMM) offers partial_fit, so that
+    # scikit-learn's checks and meta-estimators see no method that fails.
+    @available_if(_without_periodic_columns)
+    def partial_fit(self, X, y=None):
+        """Stepwise EM on a chunk, as :meth:`GMM.partial_fit`.
+
+        Only available without periodic columns (``period=None`` or all
+        ``None``/0).
+        """
+        return super().partial_fit(X, y)
 
     def _em_data(self, Z):
         return wrap(Z, self.period_) if self._periodic else super()._em_data(Z)
