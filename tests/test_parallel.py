@@ -1,4 +1,9 @@
-"""Threaded E-step: identical results for any number of threads."""
+"""Threaded E-step: the same results for any number of threads.
+
+The blocks do not depend on the thread count; only BLAS's own kernels may round a
+block's product differently with one thread and with several (a few ulps), so
+the results are held equal to 1e-12 relative to their magnitude.
+"""
 
 import os
 
@@ -12,6 +17,12 @@ from skpbd.datasets import make_tp_demonstrations
 from skpbd.frames import project
 
 pytestmark = pytest.mark.filterwarnings("ignore", category=ConvergenceWarning)
+
+
+def _close(actual, desired):
+    np.testing.assert_allclose(
+        actual, desired, rtol=0, atol=1e-12 * np.abs(desired).max()
+    )
 
 
 @pytest.mark.parametrize("covariance_type", ["full", "diag"])
@@ -32,9 +43,9 @@ def test_fit_and_scores_do_not_depend_on_the_thread_count(covariance_type):
     data = fits[0]._em_data(X)
     assert data.n_samples // fits[0]._threads() >= 1
     for other in fits[1:]:
-        np.testing.assert_array_equal(other.lower_bounds_, fits[0].lower_bounds_)
-        np.testing.assert_array_equal(other.means_, fits[0].means_)
-        np.testing.assert_array_equal(other.score_samples(X), fits[0].score_samples(X))
+        _close(other.lower_bounds_, fits[0].lower_bounds_)
+        _close(other.means_, fits[0].means_)
+        _close(other.score_samples(X), fits[0].score_samples(X))
 
 
 def test_tpgmm_scores_do_not_depend_on_the_thread_count():
@@ -42,10 +53,8 @@ def test_tpgmm_scores_do_not_depend_on_the_thread_count():
     local = project(data.y, data.frames)
     one = TPGMM(5, random_state=0, max_iter=3, tol=0, n_jobs=1).fit(data.X, local)
     two = TPGMM(5, random_state=0, max_iter=3, tol=0, n_jobs=2).fit(data.X, local)
-    np.testing.assert_array_equal(one.means_, two.means_)
-    np.testing.assert_array_equal(
-        one.score_samples(data.X, local), two.score_samples(data.X, local)
-    )
+    _close(one.means_, two.means_)
+    _close(one.score_samples(data.X, local), two.score_samples(data.X, local))
 
 
 def test_thread_counts():

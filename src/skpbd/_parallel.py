@@ -7,8 +7,9 @@ a pool of threads run on every core. Two rules keep it safe and reproducible:
   meanwhile (``threadpoolctl``), so the pool does not oversubscribe the cores with
   BLAS's own threads;
 * the blocks are the same whatever the number of threads, and each block's result
-  is written to its own slice of the output: results are identical (bit for bit)
-  for any thread count.
+  is written to its own slice of the output. Results then agree for any thread
+  count up to the rounding of BLAS itself, whose kernels may order a product's
+  sums differently with one thread than with several (a few ulps, measured).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from functools import cache
 
 from ._validation import check_int
 
-__all__ = ["map_blocks", "n_threads"]
+__all__ = ["map_blocks", "n_threads", "runs_serially"]
 
 # Below this many blocks a pool costs more (~0.1 ms to start, ~0.6 ms to limit
 # BLAS) than it can save.
@@ -62,6 +63,11 @@ def n_threads(n_jobs) -> int:
     return check_int(n_jobs, "n_jobs", low=1)
 
 
+def runs_serially(n: int, step: int, threads: int) -> bool:
+    """Whether :func:`map_blocks` runs these blocks in the calling thread."""
+    return threads <= 1 or -(-n // step) < MIN_PARALLEL_BLOCKS
+
+
 def map_blocks(fn: Callable[[slice], None], n: int, step: int, threads: int) -> None:
     """Call ``fn(slice)`` for consecutive blocks of ``step`` of ``n`` samples.
 
@@ -77,7 +83,7 @@ def map_blocks(fn: Callable[[slice], None], n: int, step: int, threads: int) -> 
         ``MIN_PARALLEL_BLOCKS`` of them.
     """
     blocks = [slice(start, min(start + step, n)) for start in range(0, n, step)]
-    if threads <= 1 or len(blocks) < MIN_PARALLEL_BLOCKS:
+    if runs_serially(n, step, threads):
         for cols in blocks:
             fn(cols)
         return

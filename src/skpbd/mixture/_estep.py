@@ -17,10 +17,13 @@ import numpy as np
 
 from .. import _gauss
 from .._numeric import BLOCK_ELEMENTS, exp_normalize_columns
-from .._parallel import map_blocks
+from .._parallel import map_blocks, runs_serially
 from ._stats import FrameData
 
 __all__ = ["BlockedLogProb", "e_step", "log_likelihood", "weighted_log_prob"]
+
+_SQRT_HALF = float(np.sqrt(0.5))
+_TINY = float(np.finfo(float).tiny)
 
 
 class BlockedLogProb:
@@ -48,56 +51,80 @@ class BlockedLogProb:
         means: np.ndarray,
         precisions_cholesky: np.ndarray,
     ):
-        p, d = data.n_frames, data.dim
+        p, d, n = data.n_frames, data.dim, data.n_samples
         k = len(weights)
         u = precisions_cholesky.reshape(k, p, d, d)
         centre = means.reshape(k, p, d) - data.shift
-        # Rows U^T / sqrt(2) and a last column -U^T (mu - c) / sqrt(2), per frame,
-        # so that the squares sum to half the Mahalanobis distances.
-        u_aug = np.empty((p, k, d, d + 1))
-        u_aug[..., :d] = np.swapaxes(u, -1, -2).transpose(1, 0, 2, 3)
-        u_aug[..., d] = -np.einsum("kpd,kpde->pke", centre, u)
-        u_aug *= np.sqrt(0.5)
-        self._u_aug = u_aug.reshape(p, k * d, d + 1)
-        log_det_prec = 2.0 * np.log(np.abs(np.diagonal(u, axis1=-2, axis2=-1))).sum(
-            axis=(1, 2)
-        )
-        with np.errstate(divide="ignore"):
-            log_w = np.log(weights)
+        # Rows U_kj^T / sqrt(2), in frame j's block of columns, and -U_kj^T (mu_kj
+        # - c_j) / sqrt(2) in that frame's column of ones, so that the squares of
+        # the rows of one component sum to half its Mahalanobis distance summed
+        # over the frames. One (K P Dj, P (Dj + 1)) matrix, zero off the frame
+        # blocks: a single GEMM per block of samples (for P = 1, GMM's product).
+        u_t = np.swapaxes(u, -1, -2)
+        offset = -np.einsum("kpd,kpde->kpe", centre, u)  # -U^T (mu - c)
+        if p == 1:
+            u_aug = np.empty((k, d, d + 1))
+            u_aug[..., :d] = u_t[:, 0]
+            u_aug[..., d] = offset[:, 0]
+        else:
+            u_aug = np.zeros((k, p, d, p, d + 1))
+            for j in range(p):  # frames, not samples
+                u_aug[:, j, :, j, :d] = u_t[:, j]
+                u_aug[:, j, :, j, d] = offset[:, j]
+        u_aug *= _SQRT_HALF
+        self._u_aug = u_aug.reshape(k * p * d, p * (d + 1))
+        self._z_aug = data.augmented.reshape(p * (d + 1), n)
+        log_det_prec = 2.0 * np.log(np.diagonal(u, axis1=-2, axis2=-1)).sum(axis=(1, 2))
+        # Zero weights (weights_init may hold them) give -708 instead of -inf: the
+        # same responsibilities, as the normalization clips at EXP_FLOOR anyway.
+        log_w = np.log(np.maximum(weights, _TINY))
         self._const = (log_w + 0.5 * (log_det_prec - p * d * _gauss.LOG_2PI))[:, None]
         self._data = data
         self.n_components = k
-        self.step = max(256, BLOCK_ELEMENTS // (k * p * d))
+        self._rows = k * p * d
+        self.step = max(256, BLOCK_ELEMENTS // self._rows)
 
-    def __call__(self, cols: slice) -> np.ndarray:
-        """The (K, block) log-probabilities of the samples ``cols`` (a fresh array)."""
-        data = self._data
-        p, d = data.n_frames, data.dim
-        aug = data.augmented
-        if p == 1:
-            proj = self._u_aug[0] @ aug[0, :, cols]
-        else:
-            proj = np.matmul(self._u_aug, aug[:, :, cols])
+    def into(self, cols: slice, out: np.ndarray, scratch: np.ndarray | None) -> None:
+        """Write the (K, block) log-probabilities of the samples ``cols`` to ``out``.
+
+        ``scratch`` is a (K P Dj, >= block) work array, or None for a fresh one
+        (threads each need their own).
+        """
+        z_block = self._z_aug[:, cols]
+        if scratch is not None:
+            scratch = scratch[:, : z_block.shape[1]]
+        proj = np.matmul(self._u_aug, z_block, out=scratch)
         np.square(proj, out=proj)
-        half_maha = np.add.reduce(proj.reshape(p, self.n_components, d, -1), axis=2)
-        half_maha = half_maha[0] if p == 1 else np.add.reduce(half_maha, axis=0)
-        return np.subtract(self._const, half_maha, out=half_maha)
+        np.add.reduce(
+            proj.reshape(self.n_components, -1, z_block.shape[1]), axis=1, out=out
+        )
+        np.subtract(self._const, out, out=out)
+
+    def run(self, fn, out: np.ndarray, threads: int) -> None:
+        """``into`` every block of ``out`` (K, N), then ``fn(cols, block)``."""
+        n = self._data.n_samples
+        scratch = None
+        if runs_serially(n, self.step, threads):
+            scratch = self._data.work("projection", (self._rows, min(self.step, n)))
+
+        def one(cols):
+            block = out[:, cols]
+            self.into(cols, block, scratch)
+            fn(cols, block)
+
+        map_blocks(one, n, self.step, threads)
 
 
 def weighted_log_prob(data: FrameData, *params: np.ndarray, threads: int = 1):
     """``log pi_k + log p(z | k)`` (eq. 2.0.5, 6.0.1), (N, K).
 
-    ``params`` are those of :class:`BlockedLogProb`. A Fortran-ordered view of
-    (K, N) blocks, so that reductions over components run along contiguous
-    memory.
+    ``params`` are ``(weights, means, precisions_cholesky)`` of
+    :class:`BlockedLogProb`. A Fortran-ordered view of a fresh (K, N) array, so
+    that reductions over components run along contiguous memory.
     """
     blocks = BlockedLogProb(data, *params)
     out = np.empty((blocks.n_components, data.n_samples))
-
-    def one(cols):
-        out[:, cols] = blocks(cols)
-
-    map_blocks(one, data.n_samples, blocks.step, threads)
+    blocks.run(lambda cols, block: None, out, threads)
     return out.T
 
 
@@ -105,12 +132,13 @@ def log_likelihood(data: FrameData, *params: np.ndarray, threads: int = 1):
     """``log p(z)`` per sample (eq. 2.0.2), (N,), normalized block by block."""
     blocks = BlockedLogProb(data, *params)
     out = np.empty(data.n_samples)
+    work = data.work("responsibilities", (blocks.n_components, data.n_samples))
 
-    def one(cols):
-        total, peak = exp_normalize_columns(blocks(cols))
+    def normalize(cols, block):
+        total, peak = exp_normalize_columns(block)
         out[cols] = np.log(total) + peak
 
-    map_blocks(one, data.n_samples, blocks.step, threads)
+    blocks.run(normalize, work, threads)
     return out
 
 
@@ -119,19 +147,21 @@ def e_step(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Log-normalizer (N,) and responsibilities (N, K) (eq. 2.0.5), blocked.
 
-    ``params`` are those of :class:`BlockedLogProb`; the responsibilities are
-    the transposed view of a C-ordered (K, N) array. ``threads`` blocks run at
-    once (:func:`skpbd._parallel.map_blocks`); the result does not depend on it.
+    ``params`` are ``(weights, means, precisions_cholesky)``. The
+    responsibilities are the transposed view of a (K, N) work array of
+    ``data``, kept between EM iterations (fresh pages cost more than the
+    normalization): valid until the next E-step on the same data. ``threads``
+    blocks run at once (:func:`skpbd._parallel.map_blocks`); the result does not
+    depend on it.
     """
     blocks = BlockedLogProb(data, *params)
     log_norm = np.empty(data.n_samples)
-    resp = np.empty((blocks.n_components, data.n_samples))
+    resp = data.work("responsibilities", (blocks.n_components, data.n_samples))
 
-    def one(cols):
-        block = blocks(cols)
+    def normalize(cols, block):
         total, peak = exp_normalize_columns(block)
         log_norm[cols] = np.log(total) + peak
-        np.divide(block, total, out=resp[:, cols])
+        block /= total
 
-    map_blocks(one, data.n_samples, blocks.step, threads)
+    blocks.run(normalize, resp, threads)
     return log_norm, resp.T

@@ -158,8 +158,8 @@ default='time'
         model tracks a skill that drifts.
     n_jobs : int or None, default=None
         Threads of the E-step (and of ``score_samples``): blocks of samples run in
-        parallel, each on one core with BLAS limited to one thread, and the
-        results do not depend on the count. ``None`` uses as many threads as the
+        parallel, each on one core with BLAS limited to one thread; the results
+        agree to round-off whatever the count. ``None`` uses as many threads as the
         BLAS library is allowed (by default every core; ``threadpoolctl`` limits
         apply); ``-1`` every core.
 
