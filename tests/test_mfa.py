@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp
 from scipy.stats import multivariate_normal
+from sklearn.datasets import load_breast_cancer
 from sklearn.decomposition import PCA, FactorAnalysis
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
@@ -64,11 +65,14 @@ def test_reconstructed_covariances_are_low_rank_plus_diagonal():
         np.testing.assert_allclose(cov[k], expected, rtol=1e-14, atol=1e-14)
 
 
-def _dense_em_step(x, r, loadings, noise_var, isotropic):
-    """EM step of one factor analyzer written densely with explicit inverses."""
+def _dense_em_step(x, r, loadings, noise_var, isotropic, reg_covar):
+    """EM step of one factor analyzer written densely with explicit inverses.
+
+    ``reg_covar`` is added to the diagonal of the weighted scatter (eq. 2.1.2).
+    """
     mean = r @ x / r.sum()
     diff = x - mean
-    scatter = (diff * r[:, None]).T @ diff / r.sum()
+    scatter = (diff * r[:, None]).T @ diff / r.sum() + reg_covar * np.eye(len(mean))
     sigma = loadings @ loadings.T + np.diag(noise_var)
     beta = loadings.T @ np.linalg.inv(sigma)
     d = loadings.shape[1]
@@ -81,27 +85,30 @@ def _dense_em_step(x, r, loadings, noise_var, isotropic):
 
 
 @pytest.mark.parametrize("isotropic", [False, True])
-def test_m_step_matches_dense_em_step(isotropic):
+def test_data_path_em_step_matches_dense_em_step(isotropic):
     rng = np.random.default_rng(2)
     means, loadings, noise_var = _random_factor_model(rng, 3, 6, 2)
     x = rng.normal(size=(60, 6)) * 1.5
     resp = rng.dirichlet(np.ones(3), size=60)
-    nk, new_means, new_loadings, new_noise = _lowrank.m_step(
+    nk, new_means, new_loadings, new_noise = _lowrank.em_step(
         x, resp, loadings, noise_var, isotropic=isotropic, reg_covar=1e-3
     )
     np.testing.assert_allclose(nk, resp.sum(axis=0), rtol=1e-12)
     for k in range(3):
         mean, lam, psi = _dense_em_step(
-            x, resp[:, k], loadings[k], noise_var[k], isotropic
+            x, resp[:, k], loadings[k], noise_var[k], isotropic, 1e-3
         )
         np.testing.assert_allclose(new_means[k], mean, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(new_loadings[k], lam, rtol=1e-10, atol=1e-12)
-        # reg_covar is added once, to what this M-step computed.
-        np.testing.assert_allclose(new_noise[k], psi + 1e-3, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(new_noise[k], psi, rtol=1e-10)
 
 
+@pytest.mark.parametrize("step", ["em_step", "m_step"])
 @pytest.mark.parametrize("isotropic", [False, True])
-def test_m_step_never_decreases_weighted_likelihood(isotropic):
+def test_m_step_never_decreases_weighted_likelihood(isotropic, step):
+    # Both M-steps (one EM step on the factors from the data, and the ECME step
+    # from the weighted moments) are generalized M-steps: with the
+    # responsibilities fixed, the weighted log-likelihood never decreases.
     rng = np.random.default_rng(3)
     means, loadings, noise_var = _random_factor_model(rng, 2, 8, 3)
     x = rng.normal(size=(200, 8)) @ rng.normal(size=(8, 8))
@@ -112,7 +119,7 @@ def test_m_step_never_decreases_weighted_likelihood(isotropic):
 
     previous = weighted_ll(means, loadings, noise_var)
     for _ in range(30):
-        _, means, loadings, noise_var = _lowrank.m_step(
+        _, means, loadings, noise_var = getattr(_lowrank, step)(
             x, resp, loadings, noise_var, isotropic=isotropic
         )
         current = weighted_ll(means, loadings, noise_var)
@@ -144,7 +151,7 @@ def test_ppca_maximum_is_a_fixed_point_and_recovered_from_a_perturbation():
     np.testing.assert_allclose(
         _lowrank.log_pdf(x, mean, loadings, noise).sum(), ml, rtol=1e-12
     )
-    _, mean2, loadings2, noise2 = _lowrank.m_step(
+    _, mean2, loadings2, noise2 = _lowrank.em_step(
         x, resp, loadings, noise, isotropic=True
     )
     np.testing.assert_allclose(noise2, noise, rtol=1e-10)
@@ -156,7 +163,7 @@ def test_ppca_maximum_is_a_fixed_point_and_recovered_from_a_perturbation():
     perturbed = loadings + 0.5 * rng.normal(size=loadings.shape)
     noise = np.full_like(noise, 3.0 * sigma2)
     for _ in range(3000):
-        _, mean, perturbed, noise = _lowrank.m_step(
+        _, mean, perturbed, noise = _lowrank.em_step(
             x, resp, perturbed, noise, isotropic=True
         )
     np.testing.assert_allclose(
@@ -470,14 +477,160 @@ def test_pipeline_into_lqr_impedance():
 def test_translation_far_from_the_origin_changes_nothing(noise):
     # Shifting the data by 1e6 shifts the means and leaves the fit and the
     # log-likelihood unchanged: residuals are formed per component before squaring.
+    # (A well-posed model: every uniqueness above 0.07. Where one goes to its
+    # bound, the likelihood is flat along it and round-off moves the fit.)
     rng = np.random.default_rng(11)
-    x = rng.normal(size=(300, 6)) @ rng.normal(size=(6, 6))
-    x[:150] += 4.0
+    x, _ = _mfa_sample(rng, 400, 2, 6, 2)
     near = MFA(2, 2, noise=noise, random_state=0).fit(x)
     far = MFA(2, 2, noise=noise, random_state=0).fit(x + 1e6)
     assert near.n_iter_ == far.n_iter_
-    assert abs(near.score(x) - far.score(x + 1e6)) < 1e-9
+    assert abs(near.score(x) - far.score(x + 1e6)) < 1e-9 * abs(near.score(x))
     np.testing.assert_allclose(far.means_ - 1e6, near.means_, atol=1e-8)
+    # The M-step's L-BFGS-B search takes discrete decisions (line-search steps,
+    # its stopping test) that round-off can flip; the fit is then determined to
+    # the precision of the stopping rule in its flat directions: measured 5e-6
+    # relative on the covariances (the log-likelihood agrees to 1e-11).
+    scale = np.abs(near.covariances_).max()
     np.testing.assert_allclose(
-        far.covariances_, near.covariances_, rtol=1e-8, atol=1e-10
+        far.covariances_, near.covariances_, rtol=1e-4, atol=1e-4 * scale
+    )
+
+
+# --------------------------------------------------------------------------
+# The ECME M-step: convergence, monotonicity, scale
+# --------------------------------------------------------------------------
+
+
+def _breast_cancer():
+    x = load_breast_cancer().data
+    return (x - x.mean(0)) / x.std(0)
+
+
+def test_one_component_reaches_factor_analysis_on_real_data():
+    # Standardized breast-cancer data (569 x 30), 5 factors: a Heywood case (a
+    # uniqueness goes to 0), where plain EM crawls. FactorAnalysis increases its
+    # likelihood at every iteration, so beating its 1,000th iterate by a margin
+    # and satisfying the maximum-likelihood equations proves convergence.
+    x = _breast_cancer()
+    fa = FactorAnalysis(5, svd_method="lapack", max_iter=1000, tol=1e-10).fit(x)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        mfa = MFA(1, 5, reg_covar=0.0, max_iter=5000, tol=1e-10).fit(x)
+    # Measured: MFA 9.2e-4 above FactorAnalysis' 1,000th iterate (and 1.6e-4
+    # above its 5,000th, benchmarks/bench_mfa.py).
+    assert mfa.score(x) > fa.score(x) + 5e-4
+    # Maximum-likelihood equations of factor analysis (Joreskog 1967): with
+    # S the scatter and Sigma = L L^T + Psi, S Sigma^{-1} L = L, and
+    # diag(Sigma) = diag(S) wherever the uniqueness is above its bound.
+    scatter = np.cov(x.T, bias=True)
+    lam, psi = mfa.loadings_[0], mfa.noise_variance_[0]
+    sigma = mfa.covariances_[0]
+    np.testing.assert_allclose(
+        scatter @ np.linalg.solve(sigma, lam), lam, atol=1e-5 * np.abs(lam).max()
+    )
+    free = psi > 1.01e-6 * np.diag(scatter)
+    assert free.sum() >= 28
+    np.testing.assert_allclose(np.diag(sigma)[free], np.diag(scatter)[free], rtol=1e-5)
+
+
+def test_em_lower_bound_is_monotone():
+    # One EM iteration per warm-started fit: lower_bound_ is the log-likelihood
+    # before each M-step, so the sequence must never decrease (reg_covar=0: the
+    # exact likelihood; a well-posed model, no uniqueness at its bound).
+    rng = np.random.default_rng(12)
+    x, _ = _mfa_sample(rng, 400, 3, 8, 2, spread=1.0)
+    for noise in ("diagonal", "isotropic"):
+        mfa = MFA(3, 2, noise=noise, reg_covar=0.0, max_iter=1, tol=0.0)
+        mfa.set_params(warm_start=True, random_state=0)
+        bounds = []
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            for _ in range(25):
+                bounds.append(mfa.fit(x).lower_bound_)
+        steps = np.diff(bounds)
+        assert (steps >= -1e-12 * abs(bounds[-1])).all(), steps.min()
+        assert steps[0] > 0
+
+
+class _OneEMStepMFA(MFA):
+    """MFA with the previous M-step: one EM step on the factors (the data path)."""
+
+    def _m_step(self, data, resp):
+        self._store(
+            *_lowrank.em_step(
+                data,
+                resp,
+                self.loadings_,
+                self.noise_variance_,
+                isotropic=self.noise == "isotropic",
+                reg_covar=self.reg_covar,
+            )
+        )
+
+
+def test_ecme_needs_fewer_iterations_than_em():
+    # Same data, same k-means start: the ECME M-step reaches at least the EM's
+    # final log-likelihood in at most a third of its iterations (measured 7
+    # against 47).
+    rng = np.random.default_rng(13)
+    x, _ = _mfa_sample(rng, 1000, 3, 20, 3, spread=1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        em = _OneEMStepMFA(3, 3, random_state=0, max_iter=500).fit(x)
+    ecme = MFA(3, 3, random_state=0, max_iter=500).fit(x)
+    assert ecme.converged_
+    assert ecme.n_iter_ <= em.n_iter_ / 3
+    assert ecme.score(x) >= em.score(x) - 1e-3
+
+
+@pytest.mark.parametrize("factor", [1e-150, 1e150])
+def test_huge_and_tiny_outputs_fit_the_scaled_model(factor):
+    # Factor analysis is equivariant under feature scaling: fitting [t, c y]
+    # gives the model of [t, y] with the y rows of the loadings times c and the
+    # y noise times c^2 (reg_covar=0, and a random start that ignores scale).
+    # A well-posed model (every uniqueness above 0.06) keeps the fit determined.
+    rng = np.random.default_rng(14)
+    x, _ = _mfa_sample(rng, 400, 2, 8, 2)
+    t, y = x[:, :2], x[:, 2:]
+    params = dict(reg_covar=0.0, init_params="random", random_state=0, tol=1e-8)
+    ref = MFA(2, 2, **params).fit(t, y)
+    big = MFA(2, 2, **params).fit(t, y * factor)
+    c = np.r_[1.0, 1.0, np.full(6, factor)]
+    assert big.n_iter_ == ref.n_iter_
+    assert np.isfinite(big.covariances_).all()
+    np.testing.assert_allclose(big.means_, ref.means_ * c, rtol=1e-8)
+    # As in the translation test, round-off can flip the discrete decisions of
+    # the M-step's search: the parameters agree to the precision of the
+    # stopping rule (measured 5e-5 on the noise, 6e-6 on the covariances), the
+    # log-likelihood to 1e-12 relative.
+    np.testing.assert_allclose(
+        big.noise_variance_, ref.noise_variance_ * c**2, rtol=1e-3
+    )
+    scaled = big.covariances_ / np.outer(c, c)
+    atol = 1e-4 * np.abs(ref.covariances_).max()
+    np.testing.assert_allclose(scaled, ref.covariances_, rtol=1e-4, atol=atol)
+    shift = 6 * np.log(factor)
+    score = big.score(t, y * factor) + shift
+    assert abs(score - ref.score(t, y)) < 1e-9 * abs(ref.score(t, y))
+    mean, cov = big.predict(t[:5], return_cov=True)
+    ref_mean, ref_cov = ref.predict(t[:5], return_cov=True)
+    assert np.isfinite(mean).all() and np.isfinite(cov).all()
+    np.testing.assert_allclose(mean / factor, ref_mean, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(cov / factor**2, ref_cov, rtol=1e-3)
+
+
+@pytest.mark.parametrize("factor", [1e-150, 1e150])
+def test_isotropic_model_scales_with_the_data(factor):
+    rng = np.random.default_rng(14)
+    x, _ = _mfa_sample(rng, 400, 2, 8, 2)
+    params = dict(noise="isotropic", reg_covar=0.0, init_params="random", tol=1e-8)
+    ref = MFA(2, 2, random_state=0, **params).fit(x)
+    big = MFA(2, 2, random_state=0, **params).fit(x * factor)
+    assert big.n_iter_ == ref.n_iter_
+    np.testing.assert_allclose(big.means_, ref.means_ * factor, rtol=1e-8)
+    np.testing.assert_allclose(
+        big.noise_variance_, ref.noise_variance_ * factor**2, rtol=1e-8
+    )
+    np.testing.assert_allclose(
+        big.covariances_ / factor**2, ref.covariances_, rtol=1e-6
     )

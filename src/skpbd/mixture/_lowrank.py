@@ -25,16 +25,20 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import eigh
+from scipy.optimize import minimize
 
 from skpbd._gauss import LOG_2PI, inv_cholesky, log_det_from_cholesky
-from skpbd._numeric import TINY_COUNT
+from skpbd._numeric import EPS, TINY_COUNT
 
 __all__ = [
+    "em_step",
     "init_from_resp",
     "log_pdf",
     "m_step",
+    "m_step_from_moments",
     "n_free_parameters",
     "reconstruct_covariances",
+    "weighted_moments",
 ]
 
 
@@ -98,53 +102,278 @@ def reconstruct_covariances(loadings: np.ndarray, noise_var: np.ndarray) -> np.n
     return cov
 
 
-def _weighted_stats(
+def weighted_moments(
     x: np.ndarray, resp: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Soft counts, weighted means and centred data per component.
+    """Soft counts, weighted means and centred weighted scatters per component.
+
+    Parameters
+    ----------
+    x : ndarray of shape (N, D)
+    resp : ndarray of shape (N, K)
 
     Returns
     -------
     nk : ndarray of shape (K,)
+        ``sum_n r_nk`` (plus ``TINY_COUNT``, so an empty component stays finite).
     means : ndarray of shape (K, D)
-    diff : ndarray of shape (K, N, D)
-        ``x_n - mu_k``.
+        ``sum_n r_nk x_n / nk``.
+    scatter : ndarray of shape (K, D, D)
+        ``S_k = sum_n r_nk (x_n - mu_k)(x_n - mu_k)^T / nk``, formed from the
+        residuals (centred before squaring).
     """
-    # The tiny offset keeps an empty component finite (its mean is then 0).
+    nk, means, diff = _centred(x, resp)
+    weighted = diff * resp.T[:, :, None]
+    return nk, means, np.swapaxes(weighted, -1, -2) @ diff / nk[:, None, None]
+
+
+def _centred(
+    x: np.ndarray, resp: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Soft counts (K,), weighted means (K, D), residuals ``x_n - mu_k`` (K, N, D)."""
     nk = resp.sum(axis=0) + TINY_COUNT
     means = (resp.T @ x) / nk[:, None]
     return nk, means, x[None, :, :] - means[:, None, :]
 
 
-def _finish_noise(
-    noise_var: np.ndarray, isotropic: bool, reg_covar: float, x: np.ndarray
-) -> np.ndarray:
-    """Average for isotropic noise, then add ``reg_covar`` (eq. 2.1.2) once.
+def _round_off(means: np.ndarray, diag_s: np.ndarray) -> np.ndarray:
+    """Variance at the round-off level of each feature of each component, (K, D).
 
-    The regularization is added to the noise the M-step just computed from the
-    data, never to the noise carried over from the previous iteration, so it does
-    not compound over iterations. A noise variance at the round-off level of the
-    centred data, ``(10 eps)^2 max_j mean(x_j^2)`` (a constant feature ``c``
-    leaves residuals ``~ eps c``, so variances ``~ (eps c)^2``), means a singular
-    component; without regularization it is refused.
+    A feature that is constant (``c``) within a component leaves residuals of
+    about ``10 eps |c|``, hence a scatter of ``(10 eps)^2 (c^2 + S_jj)``; written
+    as a sum of squares of scaled values so that it never overflows for finite
+    data (``c`` up to 1e300).
     """
-    if isotropic:
-        noise_var = np.repeat(
-            noise_var.mean(axis=-1, keepdims=True), noise_var.shape[-1], axis=-1
-        )
-    # diag(S - Lambda beta S) is >= 0 in exact arithmetic; clip round-off.
-    noise_var = np.maximum(noise_var, 0.0) + reg_covar
-    round_off = (TINY_COUNT) ** 2 * np.einsum("nd,nd->d", x, x).max()
-    round_off /= len(x)
-    if not (noise_var > round_off).all():
+    return (TINY_COUNT * means) ** 2 + TINY_COUNT**2 * diag_s
+
+
+def _check_noise(
+    noise_var: np.ndarray, means: np.ndarray, diag_s: np.ndarray, reg_covar: float
+) -> np.ndarray:
+    """Refuse a singular component; clip the round-off of the noise variances.
+
+    A feature whose scatter within a component is at its round-off level is
+    constant there: without regularization its noise variance is zero and the
+    density singular. ``diag_s`` is the unregularized scatter's diagonal.
+    """
+    constant = diag_s <= _round_off(means, diag_s)
+    if reg_covar == 0.0 and constant.any():
+        k, j = np.argwhere(constant)[0]
         raise ValueError(
-            "The noise variance of a component collapsed to zero (a feature is "
-            "constant within the component); set reg_covar > 0."
+            f"The noise variance of component {k} collapsed to zero: feature {j} "
+            "is constant within the component (its scatter is at the round-off "
+            "level of its values); set reg_covar > 0."
         )
-    return noise_var
+    return np.maximum(noise_var, 0.0)
 
 
-def m_step(
+def _top_eigenpairs(sym: np.ndarray, n_factors: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``d`` largest eigenvalues (K, d) and their eigenvectors (K, D, d)."""
+    dim = sym.shape[-1]
+    top = [dim - n_factors, dim - 1]
+    # Only the d leading eigenpairs are needed. scipy's subset solver, one
+    # component at a time, measured 0.6 ms for five 50 x 50 scatters where the
+    # batched numpy.linalg.eigh took 12-80 ms (2 cores, OpenBLAS).
+    pairs = [eigh(s, subset_by_index=top) for s in sym]
+    return np.stack([val for val, _ in pairs]), np.stack([vec for _, vec in pairs])
+
+
+def _ppca(scatter: np.ndarray, n_factors: int) -> tuple[np.ndarray, np.ndarray]:
+    """Maximum-likelihood probabilistic PCA of each scatter (Tipping & Bishop).
+
+    With ``S = U diag(l) U^T``, ``sigma^2`` is the mean of the ``D - d`` smallest
+    eigenvalues and ``Lambda = U_d diag(l_d - sigma^2)^{1/2}``: the global
+    maximizer of ``-log|Sigma| - tr(Sigma^{-1} S)`` over isotropic factor models.
+
+    Returns
+    -------
+    loadings : ndarray of shape (K, D, d)
+    sigma2 : ndarray of shape (K,)
+    """
+    dim = scatter.shape[-1]
+    # One scalar per component brings the scatter to unit mean variance, so the
+    # eigensolver sees the same matrix at any scale of the data.
+    scale = np.trace(scatter, axis1=-2, axis2=-1) / dim
+    scale = np.where(scale > 0.0, scale, 1.0)
+    top_val, top_vec = _top_eigenpairs(scatter / scale[:, None, None], n_factors)
+    top_val = np.maximum(top_val, 0.0)
+    # Mean of the D - d smallest eigenvalues, from the trace (dim after scaling).
+    sigma2 = np.maximum(dim - top_val.sum(-1), 0.0) / (dim - n_factors)
+    root = np.sqrt(np.maximum(top_val - sigma2[:, None], 0.0) * scale[:, None])
+    return top_vec * root[:, None, :], sigma2 * scale
+
+
+# Heywood cases (a feature explained entirely by the factors) put the maximum
+# likelihood on the boundary psi_j = 0. The uniqueness psi_j / S_jj is kept above
+# 1e-6: the likelihood lost to the bound is at most O(1e-6) nats per sample and
+# Heywood feature, while the Woodbury Mahalanobis distance of ``log_pdf``, which
+# subtracts terms of size S_jj / psi_j, keeps O(eps / 1e-6) ~ 2e-10 absolute
+# accuracy, so the EM lower bound stays monotone to that level.
+UNIQUENESS_FLOOR = 1e-6
+
+# L-BFGS-B iterations on one component's profile likelihood per M-step. Measured
+# on the benchmark's mixture (D=50, K=5, d=4): caps of 1, 3, 10 and 100 took 13, 6,
+# 5 and 5 EM iterations to the same log-likelihood; 10 spends the least in total.
+INNER_MAX_ITER = 30
+
+
+def _profile(
+    log_u: np.ndarray, corr: np.ndarray, n_factors: int
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Factor-analysis deviance with the loadings maximized out (Joreskog 1967).
+
+    For the standardized scatter ``R`` and uniquenesses ``Psi = diag(u)``, let
+    ``l_1 >= ... >= l_D`` be the eigenvalues of ``C = Psi^{-1/2} R Psi^{-1/2}``
+    with eigenvectors ``V``. The loadings that maximize the likelihood for this
+    ``Psi`` are ``Lambda = Psi^{1/2} V_d diag(max(l_d - 1, 0))^{1/2}``, and then
+
+        log|Sigma| + tr(Sigma^{-1} R)
+            = sum_j log u_j + sum_{i<=d} (log m_i + l_i / m_i) + sum_{i>d} l_i,
+
+    ``m_i = max(l_i, 1)``. By the envelope theorem its gradient in ``log u_j`` is
+    that of the deviance at fixed ``Lambda``, ``u_j diag(Sigma^{-1} - Sigma^{-1}
+    R Sigma^{-1})_j``, which at these loadings reduces to
+    ``1 + ((Lambda Lambda^T)_jj - R_jj) / u_j`` (zero exactly where the EM fixed
+    point ``Psi = diag(R - Lambda Lambda^T)`` holds).
+
+    Returns
+    -------
+    deviance : float
+    gradient : ndarray of shape (D,)
+        In ``log u``.
+    loadings : ndarray of shape (D, d)
+        The maximizing ``Lambda`` (standardized units).
+    """
+    u = np.exp(log_u)
+    root = np.sqrt(u)
+    inv_root = 1.0 / root
+    c = corr * inv_root[:, None] * inv_root[None, :]
+    dim = len(u)
+    val, vec = eigh(c, subset_by_index=[dim - n_factors, dim - 1])
+    m = np.maximum(val, 1.0)
+    deviance = log_u.sum() + (np.log(m) + val / m).sum() + np.trace(c) - val.sum()
+    loadings = root[:, None] * vec * np.sqrt(m - 1.0)
+    grad = 1.0 + (np.einsum("ji,ji->j", loadings, loadings) - np.diagonal(corr)) / u
+    return float(deviance), grad, loadings
+
+
+def _factor_analysis(
+    corr: np.ndarray, u0: np.ndarray, n_factors: int, max_iter: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Raise one standardized factor analysis' likelihood from ``u0`` (ECME step).
+
+    Bounded L-BFGS-B on the profile deviance in ``log u`` (``u`` in
+    ``[UNIQUENESS_FLOOR, 1]``), from the carried uniquenesses. Every evaluated
+    point is a conditional maximum in the loadings; the best one is returned, so
+    the deviance never exceeds that of ``(Lambda_opt(u0), u0)``, hence of the
+    parameters carried over: a generalized M-step, and EM stays monotone.
+
+    Returns
+    -------
+    loadings : ndarray of shape (D, d)
+    u : ndarray of shape (D,)
+    """
+    best = [np.inf, None, None]
+
+    def objective(log_u):
+        dev, grad, loadings = _profile(log_u, corr, n_factors)
+        if dev < best[0]:
+            best[:] = [dev, np.exp(log_u), loadings]
+        return dev, grad
+
+    low = np.log(UNIQUENESS_FLOOR)
+    start = np.clip(np.log(u0), low, 0.0)
+    minimize(
+        objective,
+        start,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=[(low, 0.0)] * len(start),
+        options={"maxiter": max_iter, "ftol": 1e3 * EPS, "gtol": 1e-10},
+    )
+    return best[2], best[1]
+
+
+def m_step_from_moments(
+    means: np.ndarray,
+    scatter: np.ndarray,
+    loadings: np.ndarray,
+    noise_var: np.ndarray,
+    *,
+    isotropic: bool = False,
+    reg_covar: float = 0.0,
+    max_iter: int = INNER_MAX_ITER,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Loadings and noise of every factor analyzer from its weighted moments.
+
+    The M-step of EM for a mixture of factor analyzers maximizes, per component,
+    ``-nk/2 (log|Sigma_k| + tr(Sigma_k^{-1} S_k))`` over ``Sigma_k = Lambda_k
+    Lambda_k^T + Psi_k``: a factor analysis of the weighted scatter ``S_k``
+    (responsibilities fixed, means the weighted means). Instead of one EM step on
+    the latent factors, as in Ghahramani & Hinton, each component's factor
+    analysis is advanced by conditional maximization (ECME, Liu & Rubin 1998;
+    Zhao & Yu 2008 for mixtures):
+
+    * isotropic noise: the closed-form maximum (probabilistic PCA, Tipping &
+      Bishop), so the M-step is exact;
+    * diagonal noise: the scatter is standardized, ``R = D_s^{-1/2} S D_s^{-1/2}``
+      with ``D_s = diag(S)`` (factor analysis is equivariant under feature
+      scaling, so the fit is the same at any scale of any feature), and up to
+      ``max_iter`` L-BFGS-B steps on the profile likelihood of the uniquenesses
+      (the loadings are maximized out by an eigendecomposition) start from the
+      carried noise; see ``_profile``.
+
+    ``reg_covar`` is added to the diagonal of each scatter before its factor
+    analysis (Tikhonov, eq. 2.1.2): to what this M-step computed from the data,
+    never to the noise carried over (which is only where the search starts), so
+    it cannot compound. The statistics are all the M-step needs from the data,
+    so accumulated or streamed statistics fit the same way.
+
+    Parameters
+    ----------
+    means : ndarray of shape (K, D)
+        Weighted means (to detect constant features at their round-off level).
+    scatter : ndarray of shape (K, D, D)
+        Centred weighted scatters ``S_k``.
+    loadings : ndarray of shape (K, D, d)
+        Current ``Lambda_k`` (sets ``d``).
+    noise_var : ndarray of shape (K, D)
+        Current diagonals of ``Psi_k``: the start of the diagonal-noise search.
+    isotropic : bool, default=False
+    reg_covar : float, default=0.0
+    max_iter : int, default=INNER_MAX_ITER
+        L-BFGS-B iterations per component (diagonal noise).
+
+    Returns
+    -------
+    loadings : ndarray of shape (K, D, d)
+    noise_var : ndarray of shape (K, D)
+    """
+    n_features, n_factors = loadings.shape[-2:]
+    diag_s = np.diagonal(scatter, axis1=-2, axis2=-1)
+    regularized = scatter + reg_covar * np.eye(n_features)
+    if isotropic:
+        new_loadings, sigma2 = _ppca(regularized, n_factors)
+        noise = np.repeat(sigma2[:, None], n_features, axis=-1)
+        return new_loadings, _check_noise(noise, means, diag_s, reg_covar)
+    # Standardize; a constant feature keeps a positive round-off scale (its row
+    # of R is then ~0 and its uniqueness goes to the floor).
+    scale = np.maximum(
+        np.maximum(diag_s + reg_covar, _round_off(means, diag_s)),
+        np.finfo(float).tiny,
+    )
+    inv_root = 1.0 / np.sqrt(scale)
+    corr = regularized * inv_root[:, :, None] * inv_root[:, None, :]
+    fits = [
+        _factor_analysis(r, psi / s, n_factors, max_iter)
+        for r, psi, s in zip(corr, noise_var, scale, strict=True)
+    ]
+    new_loadings = np.stack([lam for lam, _ in fits]) * np.sqrt(scale)[..., None]
+    noise = np.stack([u for _, u in fits]) * scale
+    return new_loadings, _check_noise(noise, means, diag_s, reg_covar)
+
+
+def em_step(
     x: np.ndarray,
     resp: np.ndarray,
     loadings: np.ndarray,
@@ -153,11 +382,13 @@ def m_step(
     isotropic: bool = False,
     reg_covar: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """One EM update of every factor analyzer given responsibilities.
+    """One EM update of every factor analyzer from the data, in ``O(N K D d)``.
 
-    With the responsibilities fixed, the means are the weighted means (the exact
-    maximizer for any covariance), then ``(Lambda, Psi)`` take one EM step on the
-    factors for the weighted scatter ``S_k`` about the new means:
+    The path for many features, where the ``D x D`` scatters of
+    ``m_step_from_moments`` cost more than they save. With the responsibilities
+    fixed, the means are the weighted means (the exact maximizer for any
+    covariance), then ``(Lambda, Psi)`` take one EM step on the factors for the
+    weighted scatter ``S_k`` about the new means (Ghahramani & Hinton):
 
         Lambda' = S beta^T (M^{-1} + beta S beta^T)^{-1},
         Psi'    = diag(S - Lambda' beta S)          (diagonal noise),
@@ -181,7 +412,7 @@ def m_step(
     isotropic : bool, default=False
         Constrain ``Psi_k = sigma_k^2 I`` (mixture of probabilistic PCA).
     reg_covar : float, default=0.0
-        Added to the updated noise variances (eq. 2.1.2).
+        Added to the diagonal of the weighted scatter (eq. 2.1.2).
 
     Returns
     -------
@@ -191,22 +422,80 @@ def m_step(
     loadings : ndarray of shape (K, D, d)
     noise_var : ndarray of shape (K, D)
     """
-    nk, means, diff = _weighted_stats(x, resp)
+    nk, means, diff = _centred(x, resp)
     inv_chol, _ = _inner_factor(loadings, noise_var)
     post_cov = np.swapaxes(inv_chol, -1, -2) @ inv_chol  # M^{-1}, (K, d, d)
     beta = post_cov @ np.swapaxes(loadings / noise_var[..., None], -1, -2)
     factors = diff @ np.swapaxes(beta, -1, -2)  # E[x | y_n], (K, N, d)
     weighted = factors * resp.T[:, :, None]
-    s_beta = np.swapaxes(diff, -1, -2) @ weighted / nk[:, None, None]  # S beta^T
+    # S + reg I (eq. 2.1.2, on the scatter this step computed, as in
+    # m_step_from_moments): S beta^T gains reg beta^T, beta S beta^T reg beta beta^T.
+    beta_t = np.swapaxes(beta, -1, -2)
+    s_beta = np.swapaxes(diff, -1, -2) @ weighted / nk[:, None, None]
+    s_beta += reg_covar * beta_t
     b_s_b = np.swapaxes(factors, -1, -2) @ weighted / nk[:, None, None]
+    b_s_b += reg_covar * (beta @ beta_t)
     # Lambda' = S beta^T A^{-1} with A = M^{-1} + beta S beta^T symmetric.
     new_loadings = np.swapaxes(
         np.linalg.solve(post_cov + b_s_b, np.swapaxes(s_beta, -1, -2)), -1, -2
     )
     diag_s = np.einsum("nk,knd->kd", resp, diff * diff) / nk[:, None]
     # diag(Lambda' beta S)_j = sum_i Lambda'_{ji} (S beta^T)_{ji}.
-    residual = diag_s - np.einsum("kdi,kdi->kd", new_loadings, s_beta)
-    return nk, means, new_loadings, _finish_noise(residual, isotropic, reg_covar, x)
+    residual = diag_s + reg_covar - np.einsum("kdi,kdi->kd", new_loadings, s_beta)
+    if isotropic:
+        residual = np.repeat(
+            residual.mean(axis=-1, keepdims=True), residual.shape[-1], axis=-1
+        )
+    return nk, means, new_loadings, _check_noise(residual, means, diag_s, reg_covar)
+
+
+# Up to this many features the M-step works on the D x D scatters
+# (m_step_from_moments); above it, on the data (em_step). See benchmarks/README.md.
+SCATTER_MAX_FEATURES = 100
+
+
+def m_step(
+    x: np.ndarray,
+    resp: np.ndarray,
+    loadings: np.ndarray,
+    noise_var: np.ndarray,
+    *,
+    isotropic: bool = False,
+    reg_covar: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The M-step of MFA: from the weighted moments, or from the data when D is large.
+
+    Parameters
+    ----------
+    x : ndarray of shape (N, D)
+    resp : ndarray of shape (N, K)
+    loadings : ndarray of shape (K, D, d)
+    noise_var : ndarray of shape (K, D)
+    isotropic : bool, default=False
+    reg_covar : float, default=0.0
+
+    Returns
+    -------
+    nk, means, loadings, noise_var
+        As in ``em_step``.
+    """
+    if x.shape[1] > SCATTER_MAX_FEATURES:
+        return em_step(
+            x, resp, loadings, noise_var, isotropic=isotropic, reg_covar=reg_covar
+        )
+    nk, means, scatter = weighted_moments(x, resp)
+    return (
+        nk,
+        means,
+        *m_step_from_moments(
+            means,
+            scatter,
+            loadings,
+            noise_var,
+            isotropic=isotropic,
+            reg_covar=reg_covar,
+        ),
+    )
 
 
 def init_from_resp(
@@ -219,12 +508,13 @@ def init_from_resp(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Parameters from responsibilities alone, for the first iteration.
 
-    Each component gets the maximum-likelihood probabilistic PCA of its weighted
-    scatter ``S = U diag(l) U^T`` (Tipping & Bishop): ``sigma^2`` is the mean of the
-    ``D - d`` smallest eigenvalues and ``Lambda = U_d diag(l_d - sigma^2)^{1/2}``.
-    Diagonal noise then starts from ``diag(S - Lambda Lambda^T)``, which is
-    ``>= sigma^2 diag(U_d U_d^T) >= 0``. This forms the ``D x D`` scatters once,
-    ``O(N K D^2)``, and extracts their ``d`` leading eigenpairs.
+    Each component gets the maximum-likelihood probabilistic PCA (``_ppca``) of
+    its weighted scatter, or, for diagonal noise, of its standardized scatter
+    ``R = D_s^{-1/2} S D_s^{-1/2}`` mapped back (so the start, like the fit, is
+    the same at any scale of any feature), with the noise
+    ``diag(S - Lambda Lambda^T)``, which is ``>= sigma^2 diag(U_d U_d^T) >= 0``.
+    This forms the ``D x D`` scatters once, ``O(N K D^2)``, and extracts their
+    ``d`` leading eigenpairs.
 
     Parameters
     ----------
@@ -240,28 +530,19 @@ def init_from_resp(
     nk, means, loadings, noise_var
         As in ``m_step``.
     """
-    nk, means, diff = _weighted_stats(x, resp)
-    weighted = diff * resp.T[:, :, None]
-    scatter = np.swapaxes(weighted, -1, -2) @ diff / nk[:, None, None]
-    n_features = x.shape[1]
-    top = [n_features - n_factors, n_features - 1]
-    # Only the d leading eigenpairs are needed. scipy's subset solver, one
-    # component at a time, measured 0.6 ms for five 50 x 50 scatters where the
-    # batched numpy.linalg.eigh took 12-80 ms (2 cores, OpenBLAS).
-    pairs = [eigh(s, subset_by_index=top) for s in scatter]
-    top_val = np.maximum(np.stack([val for val, _ in pairs]), 0.0)  # (K, d)
-    top_vec = np.stack([vec for _, vec in pairs])  # (K, D, d)
+    nk, means, scatter = weighted_moments(x, resp)
     diag_s = np.diagonal(scatter, axis1=-2, axis2=-1)
-    # Mean of the D - d smallest eigenvalues, from the trace.
-    sigma2 = np.maximum(diag_s.sum(-1) - top_val.sum(-1), 0.0) / (
-        n_features - n_factors
-    )
-    loadings = top_vec * np.sqrt(np.maximum(top_val - sigma2[:, None], 0.0))[:, None, :]
+    regularized = scatter + reg_covar * np.eye(x.shape[1])
     if isotropic:
-        residual = np.repeat(sigma2[:, None], n_features, axis=-1)
+        loadings, sigma2 = _ppca(regularized, n_factors)
+        noise = np.repeat(sigma2[:, None], x.shape[1], axis=-1)
     else:
-        residual = diag_s - np.einsum("kdi,kdi->kd", loadings, loadings)
-    return nk, means, loadings, _finish_noise(residual, isotropic, reg_covar, x)
+        reg_diag = diag_s + reg_covar
+        root = np.sqrt(np.maximum(reg_diag, np.finfo(float).tiny))
+        corr = regularized / root[:, :, None] / root[:, None, :]
+        loadings = _ppca(corr, n_factors)[0] * root[..., None]
+        noise = reg_diag - np.einsum("kdi,kdi->kd", loadings, loadings)
+    return nk, means, loadings, _check_noise(noise, means, diag_s, reg_covar)
 
 
 def n_free_parameters(
