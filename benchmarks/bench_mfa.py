@@ -14,7 +14,17 @@ repeats (interleaved, see ``_timing.py``) and ratios to the skpbd full GMM:
    initialization dominates the variance of whole fits;
 3. one E-step's component log-likelihoods for D = 50, 200, 500: the Woodbury /
    determinant-lemma form against the dense Cholesky log-density on the
-   reconstructed covariances (``O(N K D d)`` against ``O(N K D^2 + K D^3)``).
+   reconstructed covariances (``O(N K D d)`` against ``O(N K D^2 + K D^3)``);
+4. K = 1 on real data (``load_breast_cancer``, standardized, 569 x 30, 5
+   factors): the gap in mean log-likelihood to
+   ``sklearn.decomposition.FactorAnalysis(5, svd_method="lapack",
+   max_iter=5000, tol=1e-10)`` and the time ratio to it;
+5. K > 1, before and after: MFA with the previous M-step (one EM step on the
+   factors, ``_lowrank.em_step``, kept callable in this file only as
+   ``OneEMStepMFA``) against the ECME M-step, same init, iterations and time;
+6. the M-step path for more features (D = 100, 200): the scatter path
+   (``m_step_from_moments``) against the data path (``em_step``), which
+   ``_lowrank.SCATTER_MAX_FEATURES`` chooses between.
 
 Run from the repository root:
 ``python benchmarks/bench_mfa.py [--repeat R] [--blas-threads T]``. On a loaded
@@ -29,6 +39,8 @@ import warnings
 
 import numpy as np
 from _timing import blas_line, interleaved, median, spread
+from sklearn.datasets import load_breast_cancer
+from sklearn.decomposition import FactorAnalysis
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
@@ -40,10 +52,28 @@ N_FEATURES, N_TRAIN, N_TEST, N_COMPONENTS, N_FACTORS = 50, 1000, 5000, 5, 4
 SPREAD = 1.0  # std of the true means: overlapping enough that EM iterates
 
 
-def make_data(seed: int = 0) -> tuple[np.ndarray, np.ndarray, float]:
+class OneEMStepMFA(MFA):
+    """The previous MFA: one EM step on the factors per M-step (benchmark only)."""
+
+    def _m_step(self, data, resp):
+        self._store(
+            *_lowrank.em_step(
+                data,
+                resp,
+                self.loadings_,
+                self.noise_variance_,
+                isotropic=self.noise == "isotropic",
+                reg_covar=self.reg_covar,
+            )
+        )
+
+
+def make_data(
+    seed: int = 0, dim: int = N_FEATURES
+) -> tuple[np.ndarray, np.ndarray, float]:
     """Train and test samples of a random MFA, and the true held-out score."""
     rng = np.random.default_rng(seed)
-    k, dim, d = N_COMPONENTS, N_FEATURES, N_FACTORS
+    k, d = N_COMPONENTS, N_FACTORS
     means = SPREAD * rng.normal(size=(k, dim))
     loadings = rng.normal(size=(k, dim, d))
     noise_var = rng.uniform(0.2, 1.0, size=(k, dim))
@@ -150,6 +180,110 @@ def bench_e_step(repeat: int) -> None:
         print(_e_step_row(rng, dim, repeat))
 
 
+def bench_factor_analysis(repeat: int) -> None:
+    x = load_breast_cancer().data
+    x = (x - x.mean(0)) / x.std(0)
+    fns = {
+        "FactorAnalysis(5, lapack, 5000 it, tol=1e-10)": lambda: FactorAnalysis(
+            5, svd_method="lapack", max_iter=5000, tol=1e-10
+        ).fit(x),
+        "FactorAnalysis(5) defaults": lambda: FactorAnalysis(5).fit(x),
+        "MFA(1, 5, reg_covar=0, 5000 it, tol=1e-10)": lambda: _quiet_fit(
+            lambda: MFA(1, 5, reg_covar=0.0, max_iter=5000, tol=1e-10), x
+        ),
+        "MFA(1, 5, default reg_covar=1e-6, tol=1e-10)": lambda: _quiet_fit(
+            lambda: MFA(1, 5, max_iter=5000, tol=1e-10), x
+        ),
+        "before: one EM step/iter, reg 0, 5000 it": lambda: _quiet_fit(
+            lambda: OneEMStepMFA(1, 5, reg_covar=0.0, max_iter=5000, tol=1e-10), x
+        ),
+    }
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        fitted = {name: fn() for name, fn in fns.items()}
+        times = interleaved(fns, repeat=repeat)
+    anchor = next(iter(fns))
+    ref = fitted[anchor].score(x)
+    print(
+        "\n4. K = 1, breast cancer standardized (569 x 30), 5 factors; anchor "
+        f"{anchor}: {ref:.6f} / sample"
+    )
+    print(
+        f"   {'fit':46s} {'time [min-max]':>24s} {'x anchor':>8s} {'iters':>6s} "
+        f"{'ll - anchor':>12s}"
+    )
+    for name, model in fitted.items():
+        print(
+            f"   {name:46s} {spread(times[name], 1.0, 's'):>24s} "
+            f"{median(times[name]) / median(times[anchor]):8.3f} "
+            f"{model.n_iter_:6d} {model.score(x) - ref:12.2e}"
+        )
+
+
+def bench_before_after(train, test, repeat: int) -> None:
+    print(
+        "\n5. K > 1 before (one EM step per M-step) and after (ECME), same k-means "
+        "init, tol=1e-3"
+    )
+    print(
+        f"   {'model':40s} {'fit ms [min-max]':>24s} {'x before':>8s} {'iters':>6s} "
+        f"{'train ll':>10s} {'test ll':>9s}"
+    )
+    for noise in ("diagonal", "isotropic"):
+        common = dict(
+            n_components=N_COMPONENTS,
+            n_factors=N_FACTORS,
+            noise=noise,
+            random_state=0,
+            max_iter=1000,
+        )
+        makers = {
+            f"before, {noise}": lambda c=common: OneEMStepMFA(**c),
+            f"after,  {noise}": lambda c=common: MFA(**c),
+            f"before, {noise}, tol=1e-6": lambda c=common: OneEMStepMFA(**c, tol=1e-6),
+        }
+        times = interleaved(
+            {n: (lambda m=m: _quiet_fit(m, train)) for n, m in makers.items()},
+            repeat=repeat,
+        )
+        base = median(times[f"before, {noise}"])
+        for name, make in makers.items():
+            model = _quiet_fit(make, train)
+            print(
+                f"   {name:40s} {spread(times[name]):>24s} "
+                f"{median(times[name]) / base:8.2f} {model.n_iter_:6d} "
+                f"{model.score(train):10.4f} {model.score(test):9.4f}"
+            )
+
+
+def bench_paths(repeat: int) -> None:
+    print("\n6. M-step path for more features (K=5, d=4, N=1000, tol=1e-3)")
+    limit = _lowrank.SCATTER_MAX_FEATURES
+    for dim in (100, 200):
+        train, _, _ = make_data(dim=dim)
+
+        def fit(path_limit, train=train):
+            _lowrank.SCATTER_MAX_FEATURES = path_limit
+            try:
+                return _quiet_fit(
+                    lambda: MFA(N_COMPONENTS, N_FACTORS, random_state=0), train
+                )
+            finally:
+                _lowrank.SCATTER_MAX_FEATURES = limit
+
+        fns = {"scatter": lambda: fit(10**9), "data": lambda: fit(0)}
+        times = interleaved(fns, repeat=repeat)
+        models = {name: fn() for name, fn in fns.items()}
+        scatter, data = models["scatter"], models["data"]
+        print(
+            f"   D={dim}: scatter path {spread(times['scatter'])} "
+            f"({scatter.n_iter_} iters, ll {scatter.score(train):.4f}), "
+            f"data path {spread(times['data'])} ({data.n_iter_} iters, "
+            f"ll {data.score(train):.4f}): scatter/data = "
+            f"{median(times['scatter']) / median(times['data']):.2f}"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7)
@@ -172,6 +306,9 @@ def main() -> None:
     bench_fit(train, test, args.repeat)
     bench_iteration(train, args.repeat)
     bench_e_step(args.repeat)
+    bench_factor_analysis(min(args.repeat, 3))
+    bench_before_after(train, test, args.repeat)
+    bench_paths(min(args.repeat, 3))
 
 
 if __name__ == "__main__":

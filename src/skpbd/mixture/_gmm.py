@@ -19,7 +19,6 @@ from ._em import BaseMixture
 COVARIANCE_TYPES = ("full", "diag", "tied", "spherical")
 
 
-
 class _CenteredData:
     """Training or query data centred on its mean, with lazily built statistics.
 

@@ -5,11 +5,12 @@ Each of ``K`` components has the covariance of a factor analyzer (report eq. 2.2
     Sigma_k = Lambda_k Lambda_k^T + Psi_k,
 
 with ``Lambda_k`` of shape ``(D, d)`` (``d < D``) and ``Psi_k`` diagonal and
-positive. Nothing here forms a ``D x D`` matrix except ``reconstruct_covariances``
-and the one-off initialization ``init_from_resp``: the log-density uses Woodbury's
-identity and the matrix determinant lemma, and the EM update is written on
-``d``-dimensional projections of the data, so evaluating or updating costs
-``O(N K D d)``.
+positive. The log-density uses Woodbury's identity and the matrix determinant
+lemma (``O(N K D d)``). The M-step has two paths: ``m_step_from_moments``, the
+ECME step from the weighted moments (``D x D`` scatters, factor analysis of each
+advanced to near its optimum), and ``em_step``, one EM step on the factors
+written on ``d``-dimensional projections of the data (``O(N K D d)``, no ``D x
+D`` matrix), used when D is large; ``m_step`` chooses.
 
 Notation used in the comments (for one component, the index ``k`` dropped):
 
@@ -450,8 +451,13 @@ def em_step(
 
 
 # Up to this many features the M-step works on the D x D scatters
-# (m_step_from_moments); above it, on the data (em_step). See benchmarks/README.md.
-SCATTER_MAX_FEATURES = 100
+# (m_step_from_moments); above it, on the data (em_step). Measured with K=5, d=4,
+# N=1000 (benchmarks/bench_mfa.py, section 6): whole fits from the scatters took
+# 0.75x (D=100) and 0.47x (D=200) the time of the data path, in 5 and 3 EM
+# iterations against 95 and 100, to higher log-likelihoods. Larger D is untested:
+# there the O(N K D^2) scatters and O(D^3) eigensolves per search step may cost
+# more than the data path's extra iterations.
+SCATTER_MAX_FEATURES = 200
 
 
 def m_step(

@@ -24,17 +24,23 @@ class MFA(BaseMixture):
     what makes high-dimensional data with few samples tractable where a full GMM
     overfits.
 
-    EM (Ghahramani & Hinton; McLachlan et al.) with the responsibilities of the
-    E-step fixed: the means are the weighted means, then ``(Lambda_k, Psi_k)``
-    take one EM step on the latent factors for the weighted scatter ``S_k``
-    (``Lambda' = S beta^T (M^{-1} + beta S beta^T)^{-1}``, ``Psi' = diag(S -
-    Lambda' beta S)``, with ``beta = Lambda^T Sigma^{-1}`` and ``M^{-1}`` the
-    posterior covariance of the factors). Each step raises the likelihood, so the
-    log-likelihood never decreases. Log-likelihoods use Woodbury's identity and
-    the matrix determinant lemma and the M-step works on ``d``-dimensional
-    projections of the data: an EM iteration costs ``O(N K D d)``, never
-    ``O(D^3)``; only the initialization (the maximum-likelihood PPCA of each
-    initial cluster) decomposes the ``D x D`` scatters, once.
+    EM with a conditional-maximization M-step (ECME; Liu & Rubin 1998, Zhao &
+    Yu 2008): with the responsibilities of the E-step fixed, the weights and
+    means are the weighted ones, and each component's ``(Lambda_k, Psi_k)`` is
+    the factor analysis of its weighted scatter ``S_k``, advanced far towards its
+    optimum rather than by the single EM step on the latent factors of
+    Ghahramani & Hinton. Isotropic noise has the closed-form maximum
+    (probabilistic PCA); diagonal noise maximizes the profile likelihood of the
+    uniquenesses, the loadings being maximized out by an eigendecomposition
+    (Joreskog 1967), with bounded L-BFGS-B from the current noise. Each M-step
+    raises the likelihood, so the log-likelihood never decreases; one component
+    reaches ``sklearn.decomposition.FactorAnalysis``' optimum in a few EM
+    iterations, and mixtures need several times fewer iterations than with the
+    single EM step. The M-step needs only the weighted moments (``nk``, means,
+    scatters), ``O(N K D^2)`` to form; above
+    ``_lowrank.SCATTER_MAX_FEATURES`` features the single EM step from the
+    data, ``O(N K D d)`` per iteration, is used instead. Log-likelihoods use
+    Woodbury's identity and the matrix determinant lemma, never ``O(D^3)``.
 
     ``fit(X, y)`` learns the joint density of ``[X, y]`` and ``predict(X)`` is
     GMR on the reconstructed full covariances ``covariances_``, so GMR,
@@ -52,10 +58,11 @@ class MFA(BaseMixture):
         ``Psi_k`` diagonal (factor analysis) or ``sigma_k^2 I`` (probabilistic
         PCA).
     reg_covar : float, default=1e-6
-        Added to every noise variance after each M-step, on the value the M-step
-        computed from the data (Tikhonov, eq. 2.1.2; the same as adding it to the
-        diagonal of ``Sigma_k``). It is never added to the variance carried over
-        from the previous iteration, where it would compound.
+        Added to the diagonal of each component's weighted scatter before its
+        factor analysis in every M-step (Tikhonov, eq. 2.1.2): on what the
+        M-step computed from the data, never on the noise carried over from the
+        previous iteration, where it would compound. Uniquenesses
+        ``psi_j / S_jj`` are also kept above 1e-6 (Heywood cases).
     max_iter : int, default=100
         Maximum number of EM iterations per initialization.
     tol : float, default=1e-3
@@ -191,7 +198,7 @@ class MFA(BaseMixture):
         )
 
     def _m_step(self, data, resp):
-        """EM update of weights, means, loadings and noise (eq. 2.2.2-2.2.4)."""
+        """ECME update of weights, means, loadings and noise (eq. 2.2.2-2.2.4)."""
         self._store(
             *_lowrank.m_step(
                 data,
