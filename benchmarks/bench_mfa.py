@@ -55,17 +55,7 @@ SPREAD = 1.0  # std of the true means: overlapping enough that EM iterates
 class OneEMStepMFA(MFA):
     """The previous MFA: one EM step on the factors per M-step (benchmark only)."""
 
-    def _m_step(self, data, resp):
-        self._store(
-            *_lowrank.em_step(
-                data,
-                resp,
-                self.loadings_,
-                self.noise_variance_,
-                isotropic=self.noise == "isotropic",
-                reg_covar=self.reg_covar,
-            )
-        )
+    _m_step_kernel = staticmethod(_lowrank.em_step)
 
 
 def make_data(

@@ -555,23 +555,13 @@ def test_em_lower_bound_is_monotone():
 class _OneEMStepMFA(MFA):
     """MFA with the previous M-step: one EM step on the factors (the data path)."""
 
-    def _m_step(self, data, resp):
-        self._store(
-            *_lowrank.em_step(
-                data,
-                resp,
-                self.loadings_,
-                self.noise_variance_,
-                isotropic=self.noise == "isotropic",
-                reg_covar=self.reg_covar,
-            )
-        )
+    _m_step_kernel = staticmethod(_lowrank.em_step)
 
 
 def test_ecme_needs_fewer_iterations_than_em():
     # Same data, same k-means start: the ECME M-step reaches at least the EM's
-    # final log-likelihood in at most a third of its iterations (measured 7
-    # against 47).
+    # final log-likelihood in at most a third of its iterations (measured 5
+    # against 40, ending 0.018 nats / sample higher).
     rng = np.random.default_rng(13)
     x, _ = _mfa_sample(rng, 1000, 3, 20, 3, spread=1.0)
     with warnings.catch_warnings():

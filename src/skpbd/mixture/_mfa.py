@@ -197,10 +197,14 @@ class MFA(BaseMixture):
             )
         )
 
+    # The M-step kernel: ECME from the weighted moments, or one EM step from the
+    # data for many features (_lowrank.m_step chooses).
+    _m_step_kernel = staticmethod(_lowrank.m_step)
+
     def _m_step(self, data, resp):
         """ECME update of weights, means, loadings and noise (eq. 2.2.2-2.2.4)."""
         self._store(
-            *_lowrank.m_step(
+            *self._m_step_kernel(
                 data,
                 resp,
                 self.loadings_,
