@@ -512,9 +512,9 @@ def test_one_component_reaches_factor_analysis_on_real_data():
     # likelihood at every iteration, so beating its 1,000th iterate by a margin
     # and satisfying the maximum-likelihood equations proves convergence.
     x = _breast_cancer()
-    fa = FactorAnalysis(5, svd_method="lapack", max_iter=1000, tol=1e-10).fit(x)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
+        fa = FactorAnalysis(5, svd_method="lapack", max_iter=1000, tol=1e-10).fit(x)
         mfa = MFA(1, 5, reg_covar=0.0, max_iter=5000, tol=1e-10).fit(x)
     # Measured: MFA 9.2e-4 above FactorAnalysis' 1,000th iterate (and 1.6e-4
     # above its 5,000th, benchmarks/bench_mfa.py).
