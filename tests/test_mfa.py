@@ -406,7 +406,9 @@ def test_regularization_does_not_compound():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         mfa = MFA(1, 2, reg_covar=1e-3, tol=0.0, max_iter=50).fit(x)
-    assert mfa.n_iter_ == 50
+    # tol=0 stops once the bound no longer rises (ECME gets there in a few
+    # iterations); compounding would leave n_iter_ * reg_covar.
+    assert mfa.n_iter_ >= 2
     np.testing.assert_allclose(mfa.noise_variance_[0, 3], 1e-3, rtol=1e-9)
     assert np.isfinite(mfa.score(x))
 

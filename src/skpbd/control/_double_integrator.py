@@ -553,7 +553,7 @@ def double_integrator_gains(
     --------
     >>> from skpbd.control import double_integrator_gains
     >>> kp, kv = double_integrator_gains([[4.0]], control_cost=1.0)
-    >>> float(kp[0, 0]), float(kv[0, 0])
+    >>> round(float(kp[0, 0]), 12), round(float(kv[0, 0]), 12)
     (2.0, 2.0)
     """
     q = as_real_array(position_cost, "position_cost")

@@ -30,6 +30,7 @@ from scipy.optimize import minimize
 
 from skpbd._gauss import LOG_2PI, inv_cholesky, log_det_from_cholesky
 from skpbd._numeric import EPS, TINY_COUNT
+from skpbd.mixture._stats import FrameData, MomentStats, accumulate
 
 __all__ = [
     "em_step",
@@ -39,6 +40,7 @@ __all__ = [
     "m_step_from_moments",
     "n_free_parameters",
     "reconstruct_covariances",
+    "moments_of",
     "weighted_moments",
 ]
 
@@ -108,6 +110,9 @@ def weighted_moments(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Soft counts, weighted means and centred weighted scatters per component.
 
+    The shared statistics of :func:`skpbd.mixture._stats.accumulate` (centred,
+    with its cancellation guard), in the layout of this module.
+
     Parameters
     ----------
     x : ndarray of shape (N, D)
@@ -120,12 +125,17 @@ def weighted_moments(
     means : ndarray of shape (K, D)
         ``sum_n r_nk x_n / nk``.
     scatter : ndarray of shape (K, D, D)
-        ``S_k = sum_n r_nk (x_n - mu_k)(x_n - mu_k)^T / nk``, formed from the
-        residuals (centred before squaring).
+        ``S_k = sum_n r_nk (x_n - mu_k)(x_n - mu_k)^T / nk``.
     """
-    nk, means, diff = _centred(x, resp)
-    weighted = diff * resp.T[:, :, None]
-    return nk, means, np.swapaxes(weighted, -1, -2) @ diff / nk[:, None, None]
+    return moments_of(accumulate(FrameData(x), resp))
+
+
+def moments_of(stats: MomentStats) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(nk, means, scatter)`` of a one-frame statistic (fit, partial_fit, Dask)."""
+    k = stats.count.shape[0]
+    means = np.ascontiguousarray(stats.location.reshape(k, -1))
+    d = means.shape[1]
+    return stats.count + TINY_COUNT, means, stats.cov.reshape(k, d, d)
 
 
 def _centred(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import check_choice, check_int
-from . import _lowrank
+from . import _lowrank, _stats
 from ._em import BaseMixture
 
 NOISE_TYPES = ("diagonal", "isotropic")
@@ -88,6 +88,8 @@ class MFA(BaseMixture):
         1 prints the initializations and iterations, 2 adds timings.
     verbose_interval : int, default=10
         Iterations between two printed lines.
+    learning_decay, learning_offset, forgetting, n_jobs
+        As in :class:`~skpbd.mixture.GMM` (:meth:`partial_fit`, threads).
 
     Attributes
     ----------
@@ -149,6 +151,10 @@ class MFA(BaseMixture):
         warm_start=False,
         verbose=0,
         verbose_interval=10,
+        learning_decay=1.0,
+        learning_offset=1.0,
+        forgetting=0.0,
+        n_jobs=None,
     ):
         self.n_components = n_components
         self.n_factors = n_factors
@@ -165,6 +171,10 @@ class MFA(BaseMixture):
         self.warm_start = warm_start
         self.verbose = verbose
         self.verbose_interval = verbose_interval
+        self.learning_decay = learning_decay
+        self.learning_offset = learning_offset
+        self.forgetting = forgetting
+        self.n_jobs = n_jobs
 
     # ----------------------------------------------------------------- hooks
     def _check_model_params(self, Z):
@@ -212,6 +222,28 @@ class MFA(BaseMixture):
                 isotropic=self.noise == "isotropic",
                 reg_covar=self.reg_covar,
             )
+        )
+
+    # partial_fit and skpbd.distributed run the moments path on the shared
+    # statistics (summed over chunks or blocks).
+    def _stats_from_resp(self, data, resp) -> _stats.MomentStats:
+        """Weighted counts, means and scatters (the shared statistics)."""
+        return _stats.accumulate(_stats.FrameData(data), resp)
+
+    def _m_step_from_stats(self, stats: _stats.MomentStats) -> None:
+        """ECME from statistics (``_lowrank.m_step_from_moments``)."""
+        nk, means, scatter = _lowrank.moments_of(stats)
+        self._store(
+            nk,
+            means,
+            *_lowrank.m_step_from_moments(
+                means,
+                scatter,
+                self.loadings_,
+                self.noise_variance_,
+                isotropic=self.noise == "isotropic",
+                reg_covar=self.reg_covar,
+            ),
         )
 
     def _store(self, nk, means, loadings, noise_var) -> None:
