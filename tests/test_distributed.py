@@ -114,3 +114,29 @@ def test_bad_arguments():
         fit(GMM(2), da.ones(10, chunks=5))
     with pytest.raises(ValueError, match="init_size"):
         fit(GMM(2), X, init_size=0)
+
+
+def test_mfa_equals_its_in_memory_fit():
+    """Isotropic noise: the ECME M-step is closed-form, so the fits agree to
+    round-off; diagonal noise runs a bounded L-BFGS-B search per M-step, whose
+    discrete decisions let round-off move flat directions (held to 1e-6)."""
+    from skpbd import MFA
+
+    rng = np.random.default_rng(4)
+    Z = (
+        rng.normal(size=(4000, 6)) @ rng.normal(size=(6, 6))
+        + rng.integers(0, 2, (4000, 1)) * 5.0
+    )
+    for noise, tol in (("isotropic", 1e-10), ("diagonal", 1e-6)):
+        est = MFA(2, n_factors=2, noise=noise, random_state=0, tol=1e-10, max_iter=50)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            ref, Z_blocks, _ = _same_start(est, Z, None, 1000)
+            got = fit(est, Z_blocks, init_size=1000)
+        scale = np.abs(ref.covariances_).max()
+        np.testing.assert_allclose(
+            got.covariances_, ref.covariances_, rtol=0, atol=tol * scale
+        )
+        np.testing.assert_allclose(
+            got.means_, ref.means_, rtol=0, atol=tol * np.abs(ref.means_).max()
+        )

@@ -182,3 +182,29 @@ def test_tpgmm_one_demonstration_at_a_time():
             errors[name].append(np.linalg.norm(path - truth, axis=1).mean())
     ratio = np.median(errors["online"]) / np.median(errors["batch"])
     assert ratio < 1.25, ratio
+
+
+@pytest.mark.parametrize("noise", ["diagonal", "isotropic"])
+def test_mfa_stream_matches_batch(noise):
+    """MFA.partial_fit runs the ECME M-step on the running statistics."""
+    from skpbd import MFA
+
+    rng = np.random.default_rng(6)
+    loadings = rng.normal(size=(2, 8, 2))
+    centres = rng.normal(scale=4.0, size=(2, 8))
+
+    def draw(n):
+        k = rng.integers(0, 2, n)
+        factors = rng.normal(size=(n, 2))
+        return (
+            centres[k]
+            + np.einsum("nij,nj->ni", loadings[k], factors)
+            + 0.3 * (rng.normal(size=(n, 8)))
+        )
+
+    X, held_out = draw(20_000), draw(5_000)
+    batch = MFA(2, n_factors=2, noise=noise, n_init=3, random_state=0).fit(X)
+    online = MFA(2, n_factors=2, noise=noise, random_state=0)
+    for chunk in np.array_split(X, 40):
+        online.partial_fit(chunk)
+    assert batch.score(held_out) - online.score(held_out) < 0.02
