@@ -14,6 +14,7 @@ __all__ = [
     "EPS",
     "EXP_FLOOR",
     "TINY_COUNT",
+    "exp_normalize",
     "exp_normalize_columns",
     "logsumexp_rows",
     "shifted_exp",
@@ -91,6 +92,31 @@ def exp_normalize_columns(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     np.maximum(w, EXP_FLOOR, out=w)
     np.exp(w, out=w)
     return w.sum(axis=0), peak
+
+
+def exp_normalize(v: np.ndarray, peak: float) -> np.ndarray:
+    """Normalized weights ``exp(v - peak) / sum(exp(v - peak))`` of one vector.
+
+    The one-row size of :func:`exp_normalize_columns`, for a control tick: with
+    K log-values the clipping at :data:`EXP_FLOOR` buys nothing, so it is left
+    out (the result differs by less than ``K * 1e-304``).
+
+    Parameters
+    ----------
+    v : ndarray of shape (K,)
+        Log-values; overwritten.
+    peak : float
+        ``v.max()``, finite (the caller has checked it).
+
+    Returns
+    -------
+    ndarray of shape (K,)
+        ``v`` itself, now summing to one.
+    """
+    v -= peak
+    np.exp(v, out=v)
+    v /= v.sum()
+    return v
 
 
 def logsumexp_rows(a: np.ndarray) -> np.ndarray:

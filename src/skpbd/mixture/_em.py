@@ -57,6 +57,23 @@ class ConditionalMixture(NamedTuple):
         Moment-matched mean, eq. 3.0.8.
     covariance : ndarray of shape (N, D_out, D_out)
         Moment-matched covariance, eq. 3.0.14.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.mixture import GMM
+    >>> rng = np.random.default_rng(0)
+    >>> t = rng.uniform(0, 1, 400)
+    >>> y = np.c_[np.sin(6 * t), np.cos(6 * t)] + 0.05 * rng.normal(size=(400, 2))
+    >>> gmm = GMM(5, init_params="time", random_state=0).fit(t[:, None], y)
+    >>> cond = gmm.condition([[0.25], [0.5]], in_features=[0])
+    >>> cond.mean.shape, cond.covariance.shape
+    ((2, 2), (2, 2, 2))
+    >>> density = cond.to_gmm(1)  # p(y | t = 0.5) as a fitted GMM
+    >>> density.sample(3)[0].shape
+    (3, 2)
+    >>> bool(np.isfinite(density.score_samples(cond.mean[1:])).all())
+    True
     """
 
     weights: np.ndarray
@@ -64,6 +81,37 @@ class ConditionalMixture(NamedTuple):
     covariances: np.ndarray
     mean: np.ndarray
     covariance: np.ndarray
+
+    def to_gmm(self, query: int = 0, **params):
+        """The conditional mixture of one query as a fitted density ``GMM``.
+
+        Parameters
+        ----------
+        query : int, default=0
+            Row of the queries given to ``condition``.
+        **params
+            Constructor parameters of the returned model (``random_state`` for
+            its ``sample``, say).
+
+        Returns
+        -------
+        GMM
+            A density over the conditioned-on columns ``out_features`` (in
+            their order), fitted without EM: ``score_samples``, ``sample``,
+            ``condition`` and ``marginalize`` work on it as on any fitted GMM.
+            Its ``weights_``, ``means_`` and ``covariances_`` are ``weights[query]``,
+            ``means[query]`` and the (query's) ``covariances``.
+        """
+        from ._gmm import GMM  # _gmm builds on this module
+
+        n = self.weights.shape[0]
+        query = check_int(query, "query", low=-n, high=n - 1)
+        covs = self.covariances
+        if covs.ndim == 4:  # one mixture per query (moving frames)
+            covs = covs[query]
+        return GMM.from_parameters(
+            self.weights[query], self.means[query], covs, **params
+        )
 
 
 class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
@@ -305,20 +353,17 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
             self._gmr_terms_ = self._gmr_terms(
                 np.arange(n_in), np.arange(n_in, self._n_joint)
             )
-            self._gmr_row_terms_ = _gmr.row_terms(self._gmr_terms_)
 
-    # GMR of the fitted split (inputs X, outputs y). A model whose regression
+    # GMR of the fitted split (inputs X, outputs y), all through the one kernel
+    # (skpbd._gmr) for one query and for a batch alike. A model whose regression
     # differs (wrapped outputs, say) overrides these three on validated X.
     def _regress(self, X, return_cov: bool):
         """GMR moments (eq. 3.0.8, 3.0.14) for validated queries (N, n_in)."""
-        if X.shape[0] == 1:
-            mean, cov = _gmr.moments_row(self._gmr_row_terms_, X[0])
-            return mean[None], cov[None]
-        return _gmr.moments_batch(self._gmr_row_terms_, X, return_cov)
+        return _gmr.moments(self._gmr_terms_, X, return_cov)
 
     def _input_posterior(self, X) -> np.ndarray:
         """GMR input weights ``h_i(x)`` (eq. 3.0.5), (N, K)."""
-        return np.exp(_gmr.log_input_weights(self._gmr_terms_, X)[0])
+        return _gmr.input_weights(self._gmr_terms_, X)
 
     def _input_log_marginal(self, X) -> np.ndarray:
         """``log p(x)`` under the inputs' marginal mixture, (N,)."""
@@ -509,9 +554,19 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         return inputs + list(self._output_names)
 
     def _resolve_columns(self, features, name: str) -> np.ndarray:
+        """Column indices of ``features``: indices, names, or a boolean mask."""
         names = self._joint_names()
+        values = np.atleast_1d(np.asarray(features, dtype=object))
+        is_bool = [isinstance(f, (bool, np.bool_)) for f in values]
+        if values.ndim == 1 and all(is_bool) and len(values) == len(names):
+            values = np.flatnonzero(values.astype(bool)).astype(object)
+        elif any(is_bool):
+            raise TypeError(
+                f"{name} must hold column indices or feature names, or be a "
+                f"boolean mask of length {len(names)}; got {features!r}."
+            )
         idx = []
-        for f in np.atleast_1d(np.asarray(features, dtype=object)):
+        for f in values:
             if isinstance(f, str):
                 if f not in names:
                     raise ValueError(f"{name}: unknown feature {f!r}; known: {names}.")
@@ -535,24 +590,101 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         ----------
         X_in : array-like of shape (N, len(in_features))
             Observed values of the conditioning columns.
-        in_features : sequence of int or str
+        in_features : sequence of int or str, or boolean mask
             Columns of the joint variable ``[X, y]`` that are observed, as indices
-            or feature names (``x0, x1, ..., y0, ...`` unless names were given).
-        out_features : sequence of int or str, default=None
+            or feature names (``x0, x1, ..., y0, ...`` unless names were given),
+            or a boolean mask of length ``n_features_in_ + n_outputs_``. A bool
+            is never read as the index 0 or 1 (TypeError).
+        out_features : sequence of int or str, or boolean mask, default=None
             Columns to predict; default: all the others.
 
         Returns
         -------
         ConditionalMixture
             Per-query weights, component means and covariances, and the
-            moment-matched mean and covariance.
+            moment-matched mean and covariance;
+            :meth:`ConditionalMixture.to_gmm` turns one query's mixture into a
+            fitted :class:`~skpbd.mixture.GMM` to score or sample.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from skpbd.mixture import GMM
+        >>> rng = np.random.default_rng(0)
+        >>> Z = rng.normal(size=(300, 3)) @ [[1, 0.5, 0], [0, 1, 0.3], [0, 0, 1]]
+        >>> gmm = GMM(2, random_state=0).fit(Z)
+        >>> cond = gmm.condition([[0.0, 1.0]], in_features=[0, 2])
+        >>> cond.mean.shape, cond.weights.shape
+        ((1, 1), (1, 2))
+        >>> cond.to_gmm().n_features_in_
+        1
         """
         check_is_fitted(self)
         in_idx, out_idx, X_in = self._condition_args(X_in, in_features, out_features)
         terms = self._gmr_terms(in_idx, out_idx)
-        weights, means, covs = _gmr.conditional_mixture(terms, X_in)
-        mean, cov = _gmr.moments(terms, X_in, return_cov=True)
-        return ConditionalMixture(weights, means, covs, mean, cov)
+        return ConditionalMixture(
+            *_gmr.conditional_mixture(terms, X_in), *_gmr.moments(terms, X_in)
+        )
+
+    def marginalize(self, features):
+        """The exact marginal density of some columns, as a fitted ``GMM``.
+
+        The marginal of a Gaussian mixture keeps the weights and takes each
+        component's mean and covariance on the kept columns (integrating a
+        Gaussian over the other columns leaves its marginal Gaussian).
+
+        Parameters
+        ----------
+        features : sequence of int or str, or boolean mask
+            Columns of the joint variable ``[X, y]`` to keep, in the order
+            given, as indices, feature names (``x0, ..., y0, ...`` unless names
+            were given) or a boolean mask of length ``n_features_in_ +
+            n_outputs_``.
+
+        Returns
+        -------
+        GMM
+            A density over the kept columns (``n_features_in_`` of them, no
+            outputs), fitted without EM, with the same ``reg_covar`` and
+            ``random_state``; its ``covariance_type`` is ``"full"`` whatever
+            this model's (the covariances of a diagonal, tied or spherical, or
+            factor-analysis model, restricted to the kept columns).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from skpbd.mixture import GMM
+        >>> rng = np.random.default_rng(0)
+        >>> Z = rng.normal(size=(300, 3)) @ [[1, 0.5, 0], [0, 1, 0.3], [0, 0, 1]]
+        >>> gmm = GMM(2, random_state=0).fit(Z)
+        >>> marginal = gmm.marginalize([2, 0])
+        >>> marginal.means_.shape, marginal.covariances_.shape
+        ((2, 2), (2, 2, 2))
+        >>> bool(np.allclose(marginal.means_, gmm.means_[:, [2, 0]]))
+        True
+        """
+        from ._gmm import GMM  # _gmm builds on this module
+
+        check_is_fitted(self)
+        if np.ndim(self.means_) != 2:
+            raise TypeError(
+                f"{type(self).__name__}.marginalize needs one joint Gaussian per "
+                "component; build one first (e.g. TPGMM.to_gmm(frames))."
+            )
+        idx = self._resolve_columns(features, "features")
+        marginal = GMM.from_parameters(
+            self.weights_,
+            self.means_[:, idx],
+            self.covariances_[:, idx[:, None], idx],
+            reg_covar=self.reg_covar,
+            random_state=self.random_state,
+        )
+        if hasattr(self, "feature_names_in_"):
+            names = self._joint_names()
+            marginal.feature_names_in_ = np.asarray(
+                [names[i] for i in idx], dtype=object
+            )
+        return marginal
 
     def _condition_args(self, X_in, in_features, out_features):
         """Resolved column indices and validated queries for :meth:`condition`."""

@@ -28,7 +28,6 @@ from ._wrapped_gmr import (
     gmr_conditional,
     gmr_log_marginal,
     gmr_moments,
-    gmr_moments_row,
     gmr_terms,
 )
 
@@ -311,9 +310,6 @@ n_outputs_
         """
         if self._wrapped_terms_ is None:
             return super()._regress(X, return_cov)
-        if X.shape[0] == 1:
-            mean, cov = gmr_moments_row(self._wrapped_terms_, X[0])
-            return mean[None], cov[None]
         return gmr_moments(self._wrapped_terms_, X, return_cov)
 
     def _input_posterior(self, X) -> np.ndarray:

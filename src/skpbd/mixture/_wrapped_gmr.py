@@ -1,7 +1,11 @@
-"""Wrapped Gaussian mixture regression (report eq. 3.2.1), batched over the lattice.
+"""Wrapped Gaussian mixture regression (report eq. 3.2.1): a term builder.
 
-Periodic inputs are conditioned on every image of the lattice at once; periodic
-outputs are averaged on the circle (see :func:`gmr_moments`).
+The lattice images of every component are the components of the conditional
+mixture: this module builds their log-weights and means (nearest-image input
+deviations, every offset at once) and hands them to the conditioning kernel
+(:mod:`skpbd._gmr`: normalization, law of total covariance). What is truly
+wrapped stays here: the images, and periodic outputs averaged on the circle
+with their deviations taken in the local chart (see :func:`gmr_moments`).
 """
 
 from __future__ import annotations
@@ -10,9 +14,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .. import _gauss, _gmr
+from .. import _gmr
 from ._wrapped_density import (
-    _inverse,
     _lattice_maha,
     _nearest,
     circular_mean,
@@ -40,8 +43,6 @@ class WrappedGMRTerms(NamedTuple):
         ``(L_i^I)^{-1} v_m``.
     slope_offsets : ndarray of shape (K, M_in, D_out)
         ``A_i v_m``.
-    inv_period_in, inv_period_out : ndarray of shape (D_in,), (D_out,)
-        ``1 / r``, 0 on non-periodic columns (for the one-row lane).
     """
 
     gmr: _gmr.GMRTerms
@@ -52,8 +53,6 @@ class WrappedGMRTerms(NamedTuple):
     log_const: np.ndarray
     whitened_offsets: np.ndarray
     slope_offsets: np.ndarray
-    inv_period_in: np.ndarray
-    inv_period_out: np.ndarray
 
 
 def gmr_terms(
@@ -84,34 +83,38 @@ def gmr_terms(
     out_idx = np.asarray(out_idx, dtype=np.intp)
     g = _gmr.precompute(weights, means, covariances, in_idx, out_idx)
     offsets = lattice(period[in_idx], n_tiles)
-    d_in = len(in_idx)
     return WrappedGMRTerms(
         gmr=g,
         mean_out=np.ascontiguousarray(means[:, out_idx]),
         period_in=period[in_idx],
         period_out=period[out_idx],
         offsets_in=offsets,
-        log_const=g.log_weights - 0.5 * (g.log_det_in + d_in * _gauss.LOG_2PI),
+        log_const=g.log_const,
         whitened_offsets=offsets @ np.swapaxes(g.inv_chol_in, -1, -2),
         slope_offsets=offsets @ np.swapaxes(g.slope, -1, -2),
-        inv_period_in=_inverse(period[in_idx]),
-        inv_period_out=_inverse(period[out_idx]),
     )
 
 
 def _input_log_weights(
     terms: WrappedGMRTerms, x_in: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Log weights of eq. 3.2.1, the input log-marginal and the input deviations.
+    """Weights of eq. 3.2.1, the input log-marginal and the input deviations.
 
     Returns
     -------
-    log_h : ndarray of shape (N, K * M_in)
-        Normalized over components and offsets together, component-major.
+    h : ndarray of shape (K * M_in, N)
+        Normalized over components and offsets together (component-major),
+        queries last as the kernel takes them.
     log_marginal : ndarray of shape (N,)
         ``log P(xi^I)`` under the wrapped input marginal.
     diff : ndarray of shape (K, N, D_in)
         Nearest-image deviations ``wrap(xi^I - mu_i^I)``.
+
+    Raises
+    ------
+    ValueError
+        If a query is so far from every component on its non-periodic inputs
+        that its distances overflow.
     """
     g = terms.gmr
     k = g.mean_in.shape[0]
@@ -120,10 +123,13 @@ def _input_log_weights(
     a = diff @ np.swapaxes(g.inv_chol_in, -1, -2)
     maha = _lattice_maha(a, terms.whitened_offsets)  # (K, N, M)
     log_p = terms.log_const[:, None, None] - 0.5 * maha
-    log_p = np.moveaxis(log_p, 1, 0).reshape(n, k * m)
-    peak = log_p.max(axis=1, keepdims=True)
-    log_marginal = np.log(np.exp(log_p - peak).sum(axis=1, keepdims=True)) + peak
-    return log_p - log_marginal, log_marginal[:, 0], diff
+    h, log_marginal = _gmr.normalize(np.swapaxes(log_p, 1, 2).reshape(k * m, n))
+    if not np.isfinite(log_marginal).all():
+        raise ValueError(
+            "A query is too far from every component on its non-periodic inputs "
+            "for wrapped GMR (its squared distances overflow float64)."
+        )
+    return h, log_marginal, diff
 
 
 def gmr_log_marginal(terms: WrappedGMRTerms, x_in: np.ndarray) -> np.ndarray:
@@ -155,13 +161,14 @@ def gmr_conditional(
         In the unwrapped chart of each component: periodic outputs are not
         reduced to one period.
     """
-    log_h, _, diff = _input_log_weights(terms, x_in)
+    h, _, diff = _input_log_weights(terms, x_in)
     n = x_in.shape[0]
     # eq. 3.2.1: mu_i^O + A_i (d_ni - v_m), d the nearest-image input deviation.
     slope_t = np.swapaxes(terms.gmr.slope, -1, -2)
     means = (diff @ slope_t)[:, :, None, :] - terms.slope_offsets[:, None]
     means += terms.mean_out[:, None, None, :]
-    return np.exp(log_h), np.moveaxis(means, 1, 0).reshape(n, log_h.shape[1], -1)
+    means = np.moveaxis(means, 1, 0).reshape(n, h.shape[0], -1)
+    return np.ascontiguousarray(h.T), means
 
 
 def gmr_moments(
@@ -199,59 +206,7 @@ def gmr_moments(
         return mean, None
     n, km, d_out = mu.shape
     k = terms.gmr.cond_cov.shape[0]
-    h_k = h.reshape(n, k, km // k).sum(axis=2)
-    within = (h_k @ terms.gmr.cond_cov.reshape(k, d_out * d_out)).reshape(
-        n, d_out, d_out
-    )
+    h_k = h.reshape(n, k, km // k).sum(axis=2)  # each component's images share S_i
+    within = terms.gmr.cond_cov.reshape(k, d_out * d_out).T @ h_k.T
     dev = wrap_signed(mu - mean[:, None, :], terms.period_out)
-    between = np.einsum("nko,nkp->nop", dev * h[:, :, None], dev)
-    return mean, _gauss.symmetrize(within + between)
-
-
-def gmr_moments_row(
-    terms: WrappedGMRTerms, x: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`gmr_moments` for one query, with the fewest numpy calls.
-
-    The same formulas, written without column masks: with ``1 / r = 0`` on
-    non-periodic columns, the wrap of a deviation subtracts exactly 0 there and
-    the circular mean reduces to the arithmetic mean (its reference angle is 0).
-
-    Parameters
-    ----------
-    terms : WrappedGMRTerms
-    x : ndarray of shape (D_in,)
-
-    Returns
-    -------
-    mean : ndarray of shape (D_out,)
-    cov : ndarray of shape (D_out, D_out)
-    """
-    g = terms.gmr
-    k, d_out = terms.mean_out.shape
-    r_in, r_out, inv_out = terms.period_in, terms.period_out, terms.inv_period_out
-    diff = x - g.mean_in
-    diff -= r_in * np.rint(diff * terms.inv_period_in)  # (K, D_in), nearest image
-    a = (g.inv_chol_in @ diff[:, :, None])[:, None, :, 0] - terms.whitened_offsets
-    log_p = terms.log_const[:, None] - 0.5 * (a * a).sum(axis=2)  # (K, M)
-    h = np.exp(log_p - log_p.max())
-    h /= h.sum()
-    mu = (g.slope @ diff[:, :, None])[:, :, 0] + terms.mean_out
-    mu = (mu[:, None, :] - terms.slope_offsets).reshape(-1, d_out)  # eq. 3.2.1
-    h_k = h.sum(axis=1)
-    h = h.ravel()
-    # Circular mean (see circular_mean): resultant direction, then one step.
-    theta = mu * (2.0 * np.pi * inv_out)
-    ref = np.arctan2(h @ np.sin(theta), h @ np.cos(theta)) * (r_out / (2.0 * np.pi))
-    dev = mu - ref
-    dev -= r_out * np.rint(dev * inv_out)
-    mean = ref + h @ dev
-    mean -= r_out * np.floor(mean * inv_out)
-    mean = np.where(mean >= r_out, mean - r_out, mean)  # r_out = 0: no change
-    dev = mu - mean
-    dev -= r_out * np.rint(dev * inv_out)
-    cov = (h_k @ g.cond_cov.reshape(k, -1)).reshape(d_out, d_out) + (dev.T * h) @ dev
-    return mean, _gauss.symmetrize(cov)
-
-
-# ------------------------------------------------------------------- estimator
+    return mean, _gmr.total_covariance(h.T, dev.transpose(1, 2, 0), within)
