@@ -45,7 +45,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import _gauss
-from ._numeric import exp_normalize, exp_normalize_columns
+from ._numeric import EXP_FLOOR, exp_normalize, exp_normalize_columns
 
 __all__ = [
     "FAR_MAHALANOBIS",
@@ -101,8 +101,11 @@ class GMRTerms(NamedTuple):
     stacked_offset : ndarray of shape (K * D_in + K * D_out,) or None
         ``-W_i mu_i^I / sqrt(2)``, then the offsets ``b_i``.
     far_floor : float
-        ``max(log_const) - FAR_MAHALANOBIS``: a query whose log marginal is
+        ``max(log_const) - FAR_MAHALANOBIS``: a query whose best log-weight is
         below it is far from every component (module notes).
+    row_bound : float
+        Queries with ``|x|_inf`` below it take the one-row lane (see
+        :func:`_row_bound`); 0 with a query axis.
     """
 
     log_weights: np.ndarray
@@ -116,6 +119,7 @@ class GMRTerms(NamedTuple):
     stacked: np.ndarray | None = None
     stacked_offset: np.ndarray | None = None
     far_floor: float = -np.inf
+    row_bound: float = 0.0
 
 
 def _terms(weights, mean_in, whiten, log_det_in, slope, offset, cond_cov) -> GMRTerms:
@@ -144,7 +148,22 @@ def _terms(weights, mean_in, whiten, log_det_in, slope, offset, cond_cov) -> GMR
         stacked=stacked,
         stacked_offset=stacked_offset,
         far_floor=float(np.max(log_const)) - FAR_MAHALANOBIS,
+        row_bound=_row_bound(stacked, stacked_offset),
     )
+
+
+def _row_bound(stacked: np.ndarray | None, stacked_offset: np.ndarray | None) -> float:
+    """Largest ``|x|_inf`` for which the one-row lane cannot overflow.
+
+    Below it every entry of ``stacked @ x + stacked_offset`` is under 1e150 in
+    magnitude, so its squares are finite; the row lane hands larger queries to
+    the block path, which handles them (module notes).
+    """
+    if stacked is None:
+        return 0.0
+    norm = np.abs(stacked).sum(axis=1).max()
+    room = 1e150 - np.abs(stacked_offset).max()
+    return float(room / norm) if room > 0 and norm > 0 else 0.0
 
 
 def precompute(
@@ -345,14 +364,24 @@ def normalize(log_joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _weights(terms: GMRTerms, x: np.ndarray):
     """Normalized weights (K, B), log marginal (B,), component means (K, D_out, B)."""
-    log_p, mu = _log_joint_and_means(terms, x)
-    h, log_marginal = normalize(log_p)
-    far = ~(log_marginal > terms.far_floor)  # also NaN: overflowed distances
+    with np.errstate(over="ignore", invalid="ignore"):  # far queries: see below
+        log_p, mu = _log_joint_and_means(terms, x)
+        total, peak = exp_normalize_columns(log_p)  # log_p <- exp(log_p - peak)
+    h = log_p
+    h /= total
+    log_marginal = np.log(total) + peak
+    # A far query, or one whose distances overflowed (its peak was not finite,
+    # so total < 1), takes the far-query branch (module notes).
+    far = ~((total >= 1.0) & (peak > terms.far_floor))
     if far.any():
         idx = np.flatnonzero(far)
         sub = terms if not _per_query(terms) else _take(terms, idx)
         rel, top = _far_log_joint(sub, x[idx])
-        h_far, log_rel = normalize(rel)
+        h_far, log_rel = normalize(rel.copy())
+        # The normalizer floors at exp(EXP_FLOOR) ~ 1e-304; far away, that
+        # times a squared deviation of up to 1e308 is not negligible: the
+        # components it floored have weight exactly 0.
+        h_far[rel < EXP_FLOOR] = 0.0
         h[:, idx] = h_far
         log_marginal[idx] = top + log_rel
     return h, log_marginal, mu
@@ -474,9 +503,14 @@ def _moments_row(terms: GMRTerms, x: np.ndarray):
     """:func:`moments` of one query (shared terms), in the fewest numpy calls.
 
     The control-tick size of :func:`_moments_blocks`: the same terms, eq. 3.0.8
-    and the centred eq. 3.0.14 on (K,) weights; a far or non-finite query is
-    handed to the block path (its far-query branch and its checks).
+    and the centred eq. 3.0.14 on (K,) weights. A query beyond
+    :attr:`GMRTerms.row_bound` or far from every component is handed to the
+    block path (its far-query branch and its checks), so both lanes give the
+    same answer at every scale (tests/test_gmr_kernel.py).
     """
+    values = x.tolist()
+    if not -terms.row_bound < min(values) <= max(values) < terms.row_bound:
+        return _moments_blocks(terms, x[None], True)  # far, or it may overflow
     k, d_out = terms.offset.shape
     nw = terms.stacked.shape[0] - k * d_out
     v = terms.stacked @ x
@@ -496,9 +530,7 @@ def _moments_row(terms: GMRTerms, x: np.ndarray):
     mean = h @ mu  # eq. 3.0.8
     dev = mu - mean
     cov = (h @ terms.cond_cov.reshape(k, -1)).reshape(d_out, d_out)
-    cov += (dev.T * h) @ dev  # eq. 3.0.14, centred
-    if not math.isfinite(cov.sum()):
-        return _moments_blocks(terms, x[None], True)
+    cov += (dev.T * h) @ dev  # eq. 3.0.14, centred; finite below row_bound
     return mean[None], cov[None]
 
 
