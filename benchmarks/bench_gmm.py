@@ -18,6 +18,15 @@ and the ratio of the medians next to the goal:
    ``gmr``'s means-only ``GMM.predict`` on the same model. Goal: >= 4x.
 4. One query (a (1, 1) float64 ndarray) of ``predict(..., return_cov=True)``,
    microseconds per call, and ``gmr``'s per-query time. Goal: <= 20 us.
+5. The online goal of issue 9, as a ratio to an anchor timed in the same run:
+   one GMR query (mean and covariance, figure 4) against scikit-learn's
+   ``GaussianMixture.score_samples`` on one 4-D row with K = 10 (the model of
+   figure 1). Goal: <= 0.08x.
+
+With ``--before SRC`` (a checkout's ``src`` folder, e.g. ``/work/wt-before/src``)
+the same figures are also timed for that version of skpbd, imported in this
+process under another name and interleaved with the current one, and each
+figure prints the ratio current / before (a refactor must keep them <= 1.1).
 
 Memory is measured by ``bench_gmm_memory.py``.
 """
@@ -25,6 +34,8 @@ Memory is measured by ``bench_gmm_memory.py``.
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import sys
 import warnings
 
 import numpy as np
@@ -64,7 +75,25 @@ def common_start(X: np.ndarray, rng: np.random.Generator) -> dict:
     }
 
 
-def bench_em(X, start, repeat, m1=5, m2=45):
+def load_before(src: str):
+    """The skpbd package under ``src`` imported as ``skpbd_before``."""
+    root = f"{src}/skpbd"
+    spec = importlib.util.spec_from_file_location(
+        "skpbd_before", f"{root}/__init__.py", submodule_search_locations=[root]
+    )
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["skpbd_before"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def before_line(times, new="ours", old="before"):
+    if old in times:
+        ratio = median(times[new]) / median(times[old])
+        print(f"   current / before {ratio:.2f}  (refactor: <= 1.1)")
+
+
+def bench_em(X, start, repeat, before=None, m1=5, m2=45):
     def fit(cls, m):
         # init_params='random' is the cheapest initialization; both libraries
         # then overwrite it with the user start.
@@ -78,10 +107,13 @@ def bench_em(X, start, repeat, m1=5, m2=45):
             **start,
         ).fit(X)
 
+    classes = [("ours", GMM), ("sklearn", GaussianMixture)]
+    if before is not None:
+        classes.append(("before", before.mixture.GMM))
     times = interleaved(
         {
             (name, m): (lambda cls=cls, m=m: fit(cls, m))
-            for name, cls in (("ours", GMM), ("sklearn", GaussianMixture))
+            for name, cls in classes
             for m in (m1, m2)
         },
         repeat=repeat,
@@ -91,7 +123,7 @@ def bench_em(X, start, repeat, m1=5, m2=45):
             (b - a) / (m2 - m1)
             for a, b in zip(times[name, m1], times[name, m2], strict=True)
         ]
-        for name in ("ours", "sklearn")
+        for name, _ in classes
     }
     ours, theirs = fit(GMM, m2), fit(GaussianMixture, m2)
     ll_ours, ll_sk = ours.score(X), theirs.score(X)
@@ -100,6 +132,7 @@ def bench_em(X, start, repeat, m1=5, m2=45):
         print(f"   {name:8s} per iteration {spread(per_iter[name])}")
     ratio = median(per_iter["sklearn"]) / median(per_iter["ours"])
     print(f"   ratio sklearn/ours {ratio:.1f}x  (goal >= 4x)")
+    before_line(per_iter)
     print(
         f"   mean log-likelihood after {m2} iterations: ours {ll_ours:.12f}, "
         f"sklearn {ll_sk:.12f}, rel. diff {abs(ll_ours - ll_sk) / abs(ll_sk):.1e}; "
@@ -114,28 +147,30 @@ def bench_em(X, start, repeat, m1=5, m2=45):
     return ours, theirs
 
 
-def bench_score_samples(ours, theirs, Xq, repeat):
-    times = interleaved(
-        {
-            "ours": lambda: ours.score_samples(Xq),
-            "sklearn": lambda: theirs.score_samples(Xq),
-        },
-        repeat=repeat,
-    )
+def bench_score_samples(ours, theirs, Xq, repeat, old=None):
+    fns = {
+        "ours": lambda: ours.score_samples(Xq),
+        "sklearn": lambda: theirs.score_samples(Xq),
+    }
+    if old is not None:
+        fns["before"] = lambda: old.score_samples(Xq)
+    times = interleaved(fns, repeat=repeat)
     diff = np.abs(ours.score_samples(Xq) - theirs.score_samples(Xq)).max()
     print(f"2. score_samples {Xq.shape[0]} x {Xq.shape[1]}, K={K}")
     for name in times:
         print(f"   {name:8s} {spread(times[name])}")
     ratio = median(times["sklearn"]) / median(times["ours"])
     print(f"   ratio sklearn/ours {ratio:.1f}x  (goal >= 4x); max |diff| {diff:.1e}")
+    before_line(times)
 
 
-def gmr_model(rng):
+def gmr_model(rng, gmm_class=GMM):
     """A K=10 joint model of [t, y] with 1 input and 3 outputs, and gmr's copy."""
     t = rng.uniform(0.0, 1.0, size=5000)
     y = np.c_[np.sin(2 * np.pi * t), np.cos(2 * np.pi * t), t**2]
     y += 0.05 * rng.normal(size=y.shape)
-    ours = GMM(n_components=K, init_params="time", random_state=0).fit(t[:, None], y)
+    ours = gmm_class(n_components=K, init_params="time", random_state=0)
+    ours.fit(t[:, None], y)
     theirs = GmrGMM(
         n_components=K,
         priors=ours.weights_,
@@ -145,16 +180,16 @@ def gmr_model(rng):
     return ours, theirs
 
 
-def bench_gmr(ours, theirs, repeat, n_queries=10_000):
+def bench_gmr(ours, theirs, repeat, old=None, n_queries=10_000):
     t_q = np.linspace(-0.1, 1.1, n_queries)[:, None]
     inputs = np.array([0])
-    times = interleaved(
-        {
-            "ours (mean+cov)": lambda: ours.predict(t_q, return_cov=True),
-            "gmr (mean only)": lambda: theirs.predict(inputs, t_q),
-        },
-        repeat=repeat,
-    )
+    fns = {
+        "ours (mean+cov)": lambda: ours.predict(t_q, return_cov=True),
+        "gmr (mean only)": lambda: theirs.predict(inputs, t_q),
+    }
+    if old is not None:
+        fns["before"] = lambda: old.predict(t_q, return_cov=True)
+    times = interleaved(fns, repeat=repeat)
     mean, cov = ours.predict(t_q, return_cov=True)
     mean_diff = np.abs(mean - theirs.predict(inputs, t_q)).max()
     # Covariance oracle on a few queries: gmr's conditional mixture collapsed to
@@ -172,19 +207,24 @@ def bench_gmr(ours, theirs, repeat, n_queries=10_000):
         f"   ratio gmr/ours {ratio:.1f}x  (goal >= 4x); max |mean diff| "
         f"{mean_diff:.1e}; max |cov diff| on {len(picks)} queries {cov_diff:.1e}"
     )
+    before_line(times, "ours (mean+cov)")
 
 
-def bench_online(ours, theirs, repeat):
+def bench_online(ours, theirs, anchor, repeat, old=None):
     x = np.array([[0.37]])
+    row = np.array([[0.3, -1.2, 2.0, 0.7]])
     inputs = np.array([0])
-    ours_t = interleaved(
-        {"ours": lambda: ours.predict(x, return_cov=True)},
-        repeat=repeat,
-        number=5000,
-    )["ours"]
+    fns = {
+        "ours": lambda: ours.predict(x, return_cov=True),
+        "anchor": lambda: anchor.score_samples(row),
+    }
+    if old is not None:
+        fns["before"] = lambda: old.predict(x, return_cov=True)
+    times = interleaved(fns, repeat=repeat, number=2000)
     gmr_t = interleaved(
         {"gmr": lambda: theirs.predict(inputs, x)}, repeat=repeat, number=200
     )["gmr"]
+    ours_t = times["ours"]
     mean, cov = ours.predict(x, return_cov=True)
     batch_mean, batch_cov = ours.predict(np.repeat(x, 2, axis=0), return_cov=True)
     agree = max(np.abs(mean - batch_mean[:1]).max(), np.abs(cov - batch_cov[:1]).max())
@@ -195,6 +235,14 @@ def bench_online(ours, theirs, repeat):
         f"   ratio gmr/ours {median(gmr_t) / median(ours_t):.0f}x; one-row lane vs "
         f"batch path max |diff| {agree:.1e}"
     )
+    before_line(times)
+    print(
+        "5. online goal: one GMR query (mean + cov) / sklearn "
+        "GaussianMixture.score_samples of one 4-D row, K=10"
+    )
+    print(f"   anchor        {spread(times['anchor'], 1e6, 'us')} per call")
+    ratio = median(ours_t) / median(times["anchor"])
+    print(f"   ratio ours/anchor {ratio:.3f}x  (goal <= 0.08x)")
 
 
 def main() -> None:
@@ -206,18 +254,34 @@ def main() -> None:
         default=None,
         help="cap the BLAS threads of both sides (threadpoolctl); default: as is",
     )
+    parser.add_argument(
+        "--before",
+        default=None,
+        help="src folder of another skpbd checkout to time alongside (ratios)",
+    )
     args = parser.parse_args()
+    before = None if args.before is None else load_before(args.before)
     warnings.simplefilter("ignore", ConvergenceWarning)  # tol=0 runs never converge
     if args.blas_threads is not None:
         threadpool_limits(args.blas_threads, user_api="blas")
     print(blas_line())
     rng = np.random.default_rng(0)
     X = mixture_data(20_000, 4, rng)
-    ours, theirs = bench_em(X, common_start(X, rng), args.repeat)
-    bench_score_samples(ours, theirs, mixture_data(100_000, 4, rng), args.repeat)
+    ours, theirs = bench_em(X, common_start(X, rng), args.repeat, before)
+    old = None
+    if before is not None:
+        old = before.mixture.GMM.from_parameters(
+            ours.weights_, ours.means_, ours.covariances_
+        )
+    bench_score_samples(ours, theirs, mixture_data(100_000, 4, rng), args.repeat, old)
+    state = rng.bit_generator.state
     ours_gmr, theirs_gmr = gmr_model(rng)
-    bench_gmr(ours_gmr, theirs_gmr, args.repeat)
-    bench_online(ours_gmr, theirs_gmr, args.repeat)
+    old_gmr = None
+    if before is not None:
+        rng.bit_generator.state = state  # the same data for the same model
+        old_gmr, _ = gmr_model(rng, before.mixture.GMM)
+    bench_gmr(ours_gmr, theirs_gmr, args.repeat, old_gmr)
+    bench_online(ours_gmr, theirs_gmr, theirs, args.repeat, old_gmr)
 
 
 if __name__ == "__main__":

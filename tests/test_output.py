@@ -1,4 +1,8 @@
-"""The lean ``transform`` dispatcher (skpbd._output) keeps set_output's behaviour."""
+"""The lean ``transform`` dispatcher keeps set_output's behaviour.
+
+It is skpbd._validation.FastTransformMixin, applied one way: to every class
+that inherits from it and defines ``transform``.
+"""
 
 import inspect
 import pickle
@@ -9,7 +13,7 @@ import pytest
 import sklearn
 from sklearn.base import clone
 
-from skpbd import _output
+from skpbd import _validation as _output
 from skpbd.datasets import make_tp_demonstrations
 from skpbd.frames import project
 from skpbd.mixture import GMM, TPGMM
@@ -86,8 +90,18 @@ def test_signature_and_routing_see_the_undecorated_method():
         assert est.get_metadata_routing().transform.requests == {"frames": True}
 
 
+def test_every_mixture_transform_has_the_dispatcher_in_front():
+    from skpbd.mixture import MFA, WrappedGMM
+    from skpbd.mixture._em import BaseMixture
+
+    for cls in (BaseMixture, GMM, MFA, WrappedGMM, TPGMM):
+        code = cls.transform.__code__
+        assert code.co_filename.endswith("_validation.py"), cls
+        assert cls.transform.__wrapped__.__code__.co_name == "transform"
+
+
 def test_without_wrapped_attribute_the_method_is_kept():
     def method(self, X):
         return X
 
-    assert _output.lean_transform(method) is method
+    assert _output._lean_transform(method) is method

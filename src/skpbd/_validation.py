@@ -1,11 +1,27 @@
-"""Argument checks shared by the estimators, and the one-row fast lane."""
+"""Argument checks shared by the estimators, and the fast lane for online use.
+
+The fast lane (DESIGN.md: online use is a first-class path) is three thin
+callers, each in front of the scikit-learn machinery it shortens, never a copy
+of it: anything but the plain case goes through scikit-learn itself.
+
+* :func:`fast_rows`: query rows for predict/transform (``validate_data`` with
+  ``reset=False``);
+* :func:`fast_fit_rows`: the inputs ``X`` of a fit whose ``y`` scikit-learn's
+  validation does not take (``validate_data`` with ``reset=True``);
+* :class:`FastTransformMixin`: ``transform`` without the ``set_output``
+  wrapper while no output container is configured.
+"""
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from numbers import Integral, Real
 
 import numpy as np
+from sklearn import get_config
+from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import validate_data
 
 
@@ -92,3 +108,124 @@ def fast_rows(estimator, X, n_columns: int) -> np.ndarray:
             raise ValueError("Input X contains NaN or infinity.")
         return X
     return validate_data(estimator, X, reset=False, dtype=np.float64)
+
+
+def fast_fit_rows(estimator, X) -> np.ndarray:
+    """Validate the inputs of a fit, with a fast lane for plain float64 arrays.
+
+    What ``validate_data(estimator, X, dtype=np.float64, ensure_min_samples=1)``
+    does for a C- or F-ordered float64 2-D ``ndarray`` with at least one row
+    and column: refuse NaN and inf, set ``n_features_in_`` and remove a stale
+    ``feature_names_in_``, for a tenth of the cost (5% of a whole TPGMM fit,
+    measured). Anything else (lists, DataFrames, other dtypes, sparse input)
+    goes through ``validate_data`` itself. For fits whose ``y`` scikit-learn's
+    validation does not take (a tensor); the caller checks ``y``.
+
+    Parameters
+    ----------
+    estimator : estimator being fitted
+    X : array-like of shape (N, n_features)
+
+    Returns
+    -------
+    ndarray of shape (N, n_features), dtype float64
+    """
+    if (
+        type(X) is np.ndarray
+        and X.dtype == np.float64
+        and X.ndim == 2
+        and X.shape[0] > 0
+        and X.shape[1] > 0
+    ):
+        # A finite sum proves every entry finite; only otherwise look at each.
+        if not math.isfinite(X.sum()) and not np.isfinite(X).all():
+            raise ValueError("Input X contains NaN or infinity.")
+        estimator.n_features_in_ = X.shape[1]
+        if hasattr(estimator, "feature_names_in_"):
+            del estimator.feature_names_in_
+        return X
+    return validate_data(estimator, X, dtype=np.float64, ensure_min_samples=1)
+
+
+# --------------------------------------------------------- output containers
+# scikit-learn wraps every transformer's ``transform`` so that ``set_output``
+# can turn its ndarray into a DataFrame; the wrapper looks the configuration up
+# on every call (about 3 us, a twentieth of a control tick). The setting of one
+# estimator is read from where ``set_output`` stores it, an attribute that is
+# not public API: _READABLE records, once at import, whether ``set_output``
+# still stores it there; if not (a future scikit-learn), every call takes the
+# wrapped path: slower, never wrong.
+
+_CONFIG_ATTRIBUTE = "_sklearn_output_config"
+
+
+class _Probe(TransformerMixin, BaseEstimator):
+    def transform(self, X):
+        return X
+
+    def get_feature_names_out(self, input_features=None):
+        return input_features
+
+
+def _config_is_readable() -> bool:
+    """Whether ``set_output`` stores the container in :data:`_CONFIG_ATTRIBUTE`."""
+    probe = _Probe().set_output(transform="pandas")
+    return vars(probe).get(_CONFIG_ATTRIBUTE, {}).get("transform") == "pandas"
+
+
+_READABLE = _config_is_readable()
+
+
+def plain_output(estimator) -> bool:
+    """True when ``estimator.transform`` must return its plain ndarray.
+
+    The estimator's own ``set_output`` setting wins over the global
+    ``transform_output``, as in scikit-learn.
+    """
+    if not _READABLE:
+        return False
+    config = vars(estimator).get(_CONFIG_ATTRIBUTE)
+    if config and "transform" in config:
+        return config["transform"] == "default"
+    return get_config()["transform_output"] == "default"
+
+
+def _lean_transform(wrapped: Callable) -> Callable:
+    """A dispatcher in front of a ``transform`` that ``set_output`` wrapped.
+
+    When :func:`plain_output` holds it calls the undecorated method (the
+    wrapper's ``__wrapped__``) and returns its ndarray; otherwise the wrapped
+    method, so containers behave exactly as scikit-learn makes them. Its
+    signature is the undecorated method's, so metadata routing
+    (``set_transform_request``) sees the same arguments. A method without
+    ``__wrapped__`` is returned unchanged.
+    """
+    raw = getattr(wrapped, "__wrapped__", None)
+    if raw is None:
+        return wrapped
+
+    @functools.wraps(raw)
+    def transform(self, X, *args, **kwargs):
+        if plain_output(self):
+            return raw(self, X, *args, **kwargs)
+        return wrapped(self, X, *args, **kwargs)
+
+    return transform
+
+
+class FastTransformMixin(TransformerMixin):
+    """``transform`` that skips the ``set_output`` wrapper while it is idle.
+
+    Every class that inherits from it and defines ``transform`` (the class
+    itself and each subclass that overrides it) gets, when the class is
+    created and after scikit-learn's own wrapping, a dispatcher in front of
+    its ``transform``: with no output container configured for the estimator
+    or globally, it returns the method's ndarray directly; otherwise it goes
+    through scikit-learn's wrapper, so ``set_output(transform="pandas")``
+    works exactly as for any transformer. Place it before the other bases.
+    """
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)  # scikit-learn wraps transform first
+        if "transform" in cls.__dict__:
+            cls.transform = _lean_transform(cls.transform)

@@ -22,7 +22,7 @@ from time import perf_counter
 from typing import NamedTuple
 
 import numpy as np
-from sklearn.base import BaseEstimator, DensityMixin, TransformerMixin
+from sklearn.base import BaseEstimator, DensityMixin
 from sklearn.cluster import KMeans, kmeans_plusplus
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
@@ -30,12 +30,13 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .. import _gauss, _gmr
 from .._numeric import logsumexp_rows, shifted_exp
-from .._output import lean_transform
 from .._validation import (
+    FastTransformMixin,
     check_array_finite,
     check_choice,
     check_int,
     check_real,
+    fast_fit_rows,
     fast_rows,
 )
 
@@ -114,18 +115,13 @@ class ConditionalMixture(NamedTuple):
         )
 
 
-class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
+class BaseMixture(FastTransformMixin, DensityMixin, BaseEstimator):
     """Base class of the skpbd mixtures: the EM engine and GMR.
 
-    Not meant to be instantiated; see :class:`skpbd.mixture.GMM`.
+    Not meant to be instantiated; see :class:`skpbd.mixture.GMM`. Its
+    ``transform`` and any subclass's skip scikit-learn's ``set_output`` wrapper
+    while no container is configured (:class:`skpbd._validation.FastTransformMixin`).
     """
-
-    def __init_subclass__(cls, **kwargs):
-        # scikit-learn wraps a subclass's own transform for set_output; put the
-        # lean dispatcher (skpbd._output) in front of it, as for BaseMixture's.
-        super().__init_subclass__(**kwargs)
-        if "transform" in cls.__dict__:
-            cls.transform = lean_transform(cls.transform)
 
     # ------------------------------------------------------------------ hooks
     def _check_model_params(self, Z):  # pragma: no cover - every model overrides
@@ -179,7 +175,7 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         elif y is not None and getattr(y, "name", None) is not None:
             out_names = [str(y.name)]
         if y is None:
-            X = validate_data(self, X, dtype=np.float64, ensure_min_samples=1)
+            X = fast_fit_rows(self, X)
             self.n_outputs_ = 0
             self._y_ndim = 0
             Z = X
@@ -712,9 +708,3 @@ class BaseMixture(DensityMixin, TransformerMixin, BaseEstimator):
         tags.target_tags.required = False
         tags.non_deterministic = False
         return tags
-
-
-# The one-row control lane skips scikit-learn's set_output wrapper when no
-# output container is configured (skpbd._output); subclasses that define their
-# own transform get the same through __init_subclass__.
-BaseMixture.transform = lean_transform(BaseMixture.transform)
