@@ -319,6 +319,44 @@ n_outputs_
         h, _ = gmr_conditional(self._wrapped_terms_, X)
         return h.reshape(len(X), self.n_components, -1).sum(axis=2)
 
+    def marginalize(self, features):
+        """The exact marginal density of some columns.
+
+        Integrating a wrapped normal over one period of a periodic column, or
+        over the real line of another, leaves the wrapped normal of the
+        Gaussian's marginal: the kept columns keep their periods.
+
+        Parameters
+        ----------
+        features : sequence of int or str, or boolean mask
+            As in :meth:`GMM.marginalize <skpbd.mixture.GMM.marginalize>`.
+
+        Returns
+        -------
+        WrappedGMM or GMM
+            A fitted ``WrappedGMM`` over the kept columns (same ``n_tiles``),
+            or a plain ``GMM`` when none of them is periodic.
+        """
+        marginal = super().marginalize(features)
+        period = self.period_[self._resolve_columns(features, "features")]
+        if not (period > 0).any():
+            return marginal
+        wrapped = WrappedGMM(
+            self.n_components,
+            period=[float(r) if r > 0 else None for r in period],
+            n_tiles=self.n_tiles,
+            reg_covar=self.reg_covar,
+            random_state=self.random_state,
+        )
+        wrapped._check_model_params(np.empty((0, len(period))))  # period_, lattice_
+        vars(wrapped).update(
+            (name, value)
+            for name, value in vars(marginal).items()
+            if name.endswith("_") or name in ("_y_ndim", "_n_joint", "_output_names")
+        )
+        wrapped._after_fit()
+        return wrapped
+
     def condition(self, X_in, in_features, out_features=None) -> ConditionalMixture:
         """Condition the fitted wrapped density on any of its columns.
 
