@@ -65,7 +65,8 @@ __all__ = [
 # other component is then more than 1e4 standard deviations away as well.
 FAR_MAHALANOBIS = 1e8
 
-# Queries per block: temporaries of a block stay in cache.
+# Queries per block: the temporaries of a block stay in cache, and the numpy
+# calls per block (about 40) are amortized over many queries.
 _BLOCK = 1024
 
 _HALF = float(np.sqrt(0.5))
@@ -106,6 +107,8 @@ class GMRTerms(NamedTuple):
     row_bound : float
         Queries with ``|x|_inf`` below it take the one-row lane (see
         :func:`_row_bound`); 0 with a query axis.
+    cond_flat : ndarray of shape (K, D_out * D_out) or None
+        ``cond_cov`` flattened (a view); None with a query axis.
     """
 
     log_weights: np.ndarray
@@ -120,6 +123,7 @@ class GMRTerms(NamedTuple):
     stacked_offset: np.ndarray | None = None
     far_floor: float = -np.inf
     row_bound: float = 0.0
+    cond_flat: np.ndarray | None = None
 
 
 def _terms(weights, mean_in, whiten, log_det_in, slope, offset, cond_cov) -> GMRTerms:
@@ -149,6 +153,7 @@ def _terms(weights, mean_in, whiten, log_det_in, slope, offset, cond_cov) -> GMR
         stacked_offset=stacked_offset,
         far_floor=float(np.max(log_const)) - FAR_MAHALANOBIS,
         row_bound=_row_bound(stacked, stacked_offset),
+        cond_flat=None if stacked is None else cond_cov.reshape(len(offset), -1),
     )
 
 
@@ -279,7 +284,9 @@ def _log_joint_and_means(
     if not _per_query(terms):
         k, d_out = terms.offset.shape
         nw = k * d_in
-        v = terms.stacked @ x.T  # eq. 3.0.5 (halved whitened inputs) and 3.0.3
+        # eq. 3.0.5 (halved whitened inputs) and 3.0.3 in one product; with one
+        # input column a broadcast product (BLAS is ~30x slower for inner size 1).
+        v = terms.stacked * x.T if d_in == 1 else terms.stacked @ x.T
         v += terms.stacked_offset[:, None]
         z = v[:nw]
         z *= z
@@ -362,19 +369,21 @@ def normalize(log_joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return log_joint, np.log(total) + peak
 
 
-def _weights(terms: GMRTerms, x: np.ndarray):
-    """Normalized weights (K, B), log marginal (B,), component means (K, D_out, B)."""
-    with np.errstate(over="ignore", invalid="ignore"):  # far queries: see below
-        log_p, mu = _log_joint_and_means(terms, x)
-        total, peak = exp_normalize_columns(log_p)  # log_p <- exp(log_p - peak)
+def _weights(terms: GMRTerms, x: np.ndarray, with_marginal: bool = False):
+    """Normalized weights (K, B), log marginal (B,) or None, means (K, D_out, B).
+
+    Callers silence overflow warnings (``np.errstate``): far queries overflow
+    on purpose before the far-query branch takes them over.
+    """
+    log_p, mu = _log_joint_and_means(terms, x)
+    total, peak = exp_normalize_columns(log_p)  # log_p <- exp(log_p - peak)
     h = log_p
     h /= total
-    log_marginal = np.log(total) + peak
+    log_marginal = np.log(total) + peak if with_marginal else None
     # A far query, or one whose distances overflowed (its peak was not finite,
     # so total < 1), takes the far-query branch (module notes).
-    far = ~((total >= 1.0) & (peak > terms.far_floor))
-    if far.any():
-        idx = np.flatnonzero(far)
+    if not (total.min() >= 1.0 and peak.min() > terms.far_floor):
+        idx = np.flatnonzero(~((total >= 1.0) & (peak > terms.far_floor)))
         sub = terms if not _per_query(terms) else _take(terms, idx)
         rel, top = _far_log_joint(sub, x[idx])
         h_far, log_rel = normalize(rel.copy())
@@ -383,7 +392,8 @@ def _weights(terms: GMRTerms, x: np.ndarray):
         # components it floored have weight exactly 0.
         h_far[rel < EXP_FLOOR] = 0.0
         h[:, idx] = h_far
-        log_marginal[idx] = top + log_rel
+        if with_marginal:
+            log_marginal[idx] = top + log_rel
     return h, log_marginal, mu
 
 
@@ -438,8 +448,8 @@ def _within(terms: GMRTerms, h: np.ndarray) -> np.ndarray:
     """``sum_i h_i Sigma_i^O`` flattened, (D_out * D_out, B)."""
     cov = terms.cond_cov
     k, d_out = cov.shape[-3], cov.shape[-1]
-    if cov.ndim == 3:
-        return cov.reshape(k, d_out * d_out).T @ h
+    if terms.cond_flat is not None:
+        return terms.cond_flat.T @ h
     return np.einsum("kb,bkq->qb", h, cov.reshape(-1, k, d_out * d_out))
 
 
@@ -529,7 +539,7 @@ def _moments_row(terms: GMRTerms, x: np.ndarray):
     mu = v[nw:].reshape(k, d_out)
     mean = h @ mu  # eq. 3.0.8
     dev = mu - mean
-    cov = (h @ terms.cond_cov.reshape(k, -1)).reshape(d_out, d_out)
+    cov = (h @ terms.cond_flat).reshape(d_out, d_out)
     cov += (dev.T * h) @ dev  # eq. 3.0.14, centred; finite below row_bound
     return mean[None], cov[None]
 
@@ -552,14 +562,15 @@ def log_input_weights(
         ``log p(x_in)`` under the input marginal of the mixture (``-inf`` only
         where it is below the float range, about -1.8e308).
     """
-    h, log_marginal, _ = _weights(terms, x_in)
-    with np.errstate(divide="ignore"):
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        h, log_marginal, _ = _weights(terms, x_in, with_marginal=True)
         return np.log(h.T), log_marginal
 
 
 def input_weights(terms: GMRTerms, x_in: np.ndarray) -> np.ndarray:
     """Input weights ``h_i(x)`` (eq. 3.0.5), shape (N, K); rows sum to one."""
-    return np.ascontiguousarray(_weights(terms, x_in)[0].T)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.ascontiguousarray(_weights(terms, x_in)[0].T)
 
 
 def conditional_mixture(
@@ -580,6 +591,7 @@ def conditional_mixture(
         The Schur complements; they do not depend on the query unless the terms
         carry a query axis.
     """
-    h, _, mu = _weights(terms, x_in)
+    with np.errstate(over="ignore", invalid="ignore"):
+        h, _, mu = _weights(terms, x_in)
     _check_finite(mu)
     return np.ascontiguousarray(h.T), np.moveaxis(mu, -1, 0), terms.cond_cov

@@ -102,9 +102,15 @@ def fast_rows(estimator, X, n_columns: int) -> np.ndarray:
         and X.shape[0] > 0
         and not hasattr(estimator, "feature_names_in_")
     ):
-        # A finite sum proves every entry finite (NaN and inf propagate); only
-        # when it is not (or it overflowed) is each entry looked at.
-        if not math.isfinite(X.sum()) and not np.isfinite(X).all():
+        # One row (a control tick): its few entries as Python floats, cheaper
+        # than a numpy reduction. Else a finite sum proves every entry finite
+        # (NaN and inf propagate); only when it is not (or it overflowed) is
+        # each entry looked at.
+        if X.shape[0] == 1:
+            finite = all(map(math.isfinite, X[0].tolist()))
+        else:
+            finite = math.isfinite(X.sum()) or np.isfinite(X).all()
+        if not finite:
             raise ValueError("Input X contains NaN or infinity.")
         return X
     return validate_data(estimator, X, reset=False, dtype=np.float64)
