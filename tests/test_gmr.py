@@ -168,10 +168,10 @@ def test_per_query_terms_match_shared_terms(trajectory_model):
     np.testing.assert_allclose(c1, c2, rtol=1e-10, atol=1e-15)
 
 
-def test_batch_moments_fall_back_where_the_polynomials_would_cancel():
-    # A long trajectory with a thin tube: |mean - reference|^2 / var ~ 1e11, far
-    # past the cancellation limit, so the batch path must switch to the centred
-    # form; the result must still match the brute force of eq. 3.0.14.
+def test_batch_moments_of_a_thin_tube_far_from_the_origin():
+    # A long trajectory with a thin tube: |mean|^2 / var ~ 1e11, where an
+    # uncentred second moment would cancel; the kernel's centred form must
+    # still match the brute force of eq. 3.0.14.
     rng = np.random.default_rng(7)
     t = rng.uniform(0, 1, 2000)
     y = np.c_[1e3 * t, -5e2 * t**2] + 1e-3 * rng.normal(size=(2000, 2))
@@ -197,9 +197,10 @@ def test_batch_moments_fall_back_where_the_polynomials_would_cancel():
         np.testing.assert_allclose(cov[n], want, rtol=1e-8)
 
 
-def test_batch_polynomial_path_matches_the_centred_form(trajectory_model):
-    # Two inputs (general monomials) and one input (Horner), against
-    # condition(), which takes the per-component route.
+def test_batch_blocks_match_the_conditional_mixture(trajectory_model):
+    # One input (broadcast product) and two inputs (matrix product), over
+    # several blocks of queries, against the moments of condition()'s
+    # conditional mixture computed here.
     gmm = trajectory_model
     x = np.linspace(-0.3, 1.3, 2500)[:, None]  # several blocks
     mean, cov = gmm.predict(x, return_cov=True)

@@ -209,3 +209,20 @@ def test_wrapped_marginal_integrates_the_wrapped_density():
         np.testing.assert_allclose(
             np.exp(plain.score_samples([[u]]))[0], want, rtol=1e-9
         )
+
+
+def test_condition_terms_follow_the_parameters(joint):
+    # condition() caches its terms per split; a refit or an edited parameter
+    # must not return the old answer.
+    gmm = GMM(2, random_state=0).fit(joint)
+    first = gmm.condition([[0.5]], [0]).mean
+    gmm.means_[:, 1] += 1.0  # in place
+    moved = gmm.condition([[0.5]], [0]).mean
+    fresh = GMM.from_parameters(gmm.weights_, gmm.means_, gmm.covariances_)
+    np.testing.assert_array_equal(moved, fresh.condition([[0.5]], [0]).mean)
+    np.testing.assert_allclose(moved[0, 0] - first[0, 0], 1.0, rtol=1e-12)
+    gmm.fit(joint[::-1] + 3.0)
+    refit = GMM.from_parameters(gmm.weights_, gmm.means_, gmm.covariances_)
+    np.testing.assert_array_equal(
+        gmm.condition([[0.5]], [0]).mean, refit.condition([[0.5]], [0]).mean
+    )

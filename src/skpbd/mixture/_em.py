@@ -617,10 +617,30 @@ class BaseMixture(FastTransformMixin, DensityMixin, BaseEstimator):
         """
         check_is_fitted(self)
         in_idx, out_idx, X_in = self._condition_args(X_in, in_features, out_features)
-        terms = self._gmr_terms(in_idx, out_idx)
+        terms = self._split_terms(in_idx, out_idx)
         return ConditionalMixture(
             *_gmr.conditional_mixture(terms, X_in), *_gmr.moments(terms, X_in)
         )
+
+    def _split_terms(self, in_idx, out_idx) -> _gmr.GMRTerms:
+        """GMR terms of one split, built once per split and fitted state.
+
+        ``condition`` is called again and again with the same split (once per
+        control tick, say); the terms (Cholesky factors, slopes) cost most of
+        a call. The cache holds copies of the parameters it was built from and
+        is used only while they are equal to the current ones, so a refit or
+        an edited parameter rebuilds it.
+        """
+        params = (self.weights_, self.means_, self.covariances_)
+        cache = getattr(self, "_split_cache", None)
+        if cache is None or not all(
+            np.array_equal(a, b) for a, b in zip(cache[0], params, strict=True)
+        ):
+            cache = self._split_cache = (tuple(np.copy(a) for a in params), {})
+        key = (tuple(in_idx.tolist()), tuple(out_idx.tolist()))
+        if key not in cache[1]:
+            cache[1][key] = self._gmr_terms(in_idx, out_idx)
+        return cache[1][key]
 
     def marginalize(self, features):
         """The exact marginal density of some columns, as a fitted ``GMM``.
