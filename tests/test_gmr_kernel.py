@@ -270,3 +270,18 @@ def test_feature_indices_refuse_bools():
     )
     with pytest.raises(TypeError, match="features"):
         gmm.marginalize([True])
+
+
+def test_wrapped_gmr_refuses_what_overflows_instead_of_averaging():
+    from skpbd.mixture import WrappedGMM
+
+    rng = np.random.default_rng(9)
+    t = rng.uniform(0, 1, 300)[:, None]
+    y = np.c_[np.mod(6 * t[:, 0], 2 * np.pi), np.cos(6 * t[:, 0])]
+    model = WrappedGMM(3, period=[None, 2 * np.pi, None], random_state=0).fit(t, y)
+    assert np.isfinite(model.predict([[0.4], [1e3]], return_cov=True)[1]).all()
+    for lane in (np.array([[1e200]]), np.array([[1e200], [0.5]])):
+        with pytest.raises(ValueError, match="too far"):
+            model.predict(lane)
+        with pytest.raises(ValueError, match="too far"):
+            model.predict_proba(lane)

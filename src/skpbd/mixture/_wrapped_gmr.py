@@ -120,15 +120,17 @@ def _input_log_weights(
     k = g.mean_in.shape[0]
     n, m = x_in.shape[0], terms.offsets_in.shape[0]
     diff = _nearest(x_in, g.mean_in, terms.period_in)
-    a = diff @ np.swapaxes(g.inv_chol_in, -1, -2)
-    maha = _lattice_maha(a, terms.whitened_offsets)  # (K, N, M)
-    log_p = terms.log_const[:, None, None] - 0.5 * maha
-    h, log_marginal = _gmr.normalize(np.swapaxes(log_p, 1, 2).reshape(k * m, n))
-    if not np.isfinite(log_marginal).all():
+    with np.errstate(over="ignore", invalid="ignore"):  # refused just below
+        a = diff @ np.swapaxes(g.inv_chol_in, -1, -2)
+        maha = _lattice_maha(a, terms.whitened_offsets)  # (K, N, M)
+        log_p = terms.log_const[:, None, None] - 0.5 * maha
+    log_p = np.swapaxes(log_p, 1, 2).reshape(k * m, n)
+    if not np.isfinite(log_p.max(axis=0)).all():
         raise ValueError(
             "A query is too far from every component on its non-periodic inputs "
             "for wrapped GMR (its squared distances overflow float64)."
         )
+    h, log_marginal = _gmr.normalize(log_p)
     return h, log_marginal, diff
 
 
