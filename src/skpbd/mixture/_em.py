@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse
-from sklearn.base import BaseEstimator, DensityMixin, TransformerMixin
+from sklearn.base import BaseEstimator, DensityMixin
 from sklearn.cluster import KMeans, kmeans_plusplus
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.metrics import pairwise_distances_argmin
@@ -35,12 +35,13 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 from .. import _gauss, _gmr, _parallel
 from .._doc_link import DocLinkMixin
 from .._numeric import logsumexp_rows, shifted_exp
-from .._output import lean_transform
 from .._validation import (
+    FastTransformMixin,
     check_array_finite,
     check_choice,
     check_int,
     check_real,
+    fast_fit_rows,
     fast_rows,
 )
 from . import _online, _stats
@@ -185,6 +186,23 @@ class ConditionalMixture(NamedTuple):
         Moment-matched mean, eq. 3.0.8.
     covariance : ndarray of shape (N, D_out, D_out)
         Moment-matched covariance, eq. 3.0.14.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.mixture import GMM
+    >>> rng = np.random.default_rng(0)
+    >>> t = rng.uniform(0, 1, 400)
+    >>> y = np.c_[np.sin(6 * t), np.cos(6 * t)] + 0.05 * rng.normal(size=(400, 2))
+    >>> gmm = GMM(5, init_params="time", random_state=0).fit(t[:, None], y)
+    >>> cond = gmm.condition([[0.25], [0.5]], in_features=[0])
+    >>> cond.mean.shape, cond.covariance.shape
+    ((2, 2), (2, 2, 2))
+    >>> density = cond.to_gmm(1)  # p(y | t = 0.5) as a fitted GMM
+    >>> density.sample(3)[0].shape
+    (3, 2)
+    >>> bool(np.isfinite(density.score_samples(cond.mean[1:])).all())
+    True
     """
 
     weights: np.ndarray
@@ -193,19 +211,45 @@ class ConditionalMixture(NamedTuple):
     mean: np.ndarray
     covariance: np.ndarray
 
+    def to_gmm(self, query: int = 0, **params):
+        """The conditional mixture of one query as a fitted density ``GMM``.
 
-class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
+        Parameters
+        ----------
+        query : int, default=0
+            Row of the queries given to ``condition``.
+        **params
+            Constructor parameters of the returned model (``random_state`` for
+            its ``sample``, say).
+
+        Returns
+        -------
+        GMM
+            A density over the conditioned-on columns ``out_features`` (in
+            their order), fitted without EM: ``score_samples``, ``sample``,
+            ``condition`` and ``marginalize`` work on it as on any fitted GMM.
+            Its ``weights_``, ``means_`` and ``covariances_`` are ``weights[query]``,
+            ``means[query]`` and the (query's) ``covariances``.
+        """
+        from ._gmm import GMM  # _gmm builds on this module
+
+        n = self.weights.shape[0]
+        query = check_int(query, "query", low=-n, high=n - 1)
+        covs = self.covariances
+        if covs.ndim == 4:  # one mixture per query (moving frames)
+            covs = covs[query]
+        return GMM.from_parameters(
+            self.weights[query], self.means[query], covs, **params
+        )
+
+
+class BaseMixture(DocLinkMixin, FastTransformMixin, DensityMixin, BaseEstimator):
     """Base class of the skpbd mixtures: the EM engine and GMR.
 
-    Not meant to be instantiated; see :class:`skpbd.mixture.GMM`.
+    Not meant to be instantiated; see :class:`skpbd.mixture.GMM`. Its
+    ``transform`` and any subclass's skip scikit-learn's ``set_output`` wrapper
+    while no container is configured (:class:`skpbd._validation.FastTransformMixin`).
     """
-
-    def __init_subclass__(cls, **kwargs):
-        # scikit-learn wraps a subclass's own transform for set_output; put the
-        # lean dispatcher (skpbd._output) in front of it, as for BaseMixture's.
-        super().__init_subclass__(**kwargs)
-        if "transform" in cls.__dict__:
-            cls.transform = lean_transform(cls.transform)
 
     # ------------------------------------------------------------------ hooks
     def _check_model_params(self, Z):  # pragma: no cover - every model overrides
@@ -297,7 +341,7 @@ class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
         elif y is not None and getattr(y, "name", None) is not None:
             out_names = [str(y.name)]
         if y is None:
-            X = validate_data(self, X, dtype=np.float64, ensure_min_samples=1)
+            X = fast_fit_rows(self, X)
             self.n_outputs_ = 0
             self._y_ndim = 0
             Z = X
@@ -640,16 +684,13 @@ class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
             self._gmr_terms_ = self._gmr_terms(
                 np.arange(n_in), np.arange(n_in, self._n_joint)
             )
-            self._gmr_row_terms_ = _gmr.row_terms(self._gmr_terms_)
 
-    # GMR of the fitted split (inputs X, outputs y). A model whose regression
+    # GMR of the fitted split (inputs X, outputs y), all through the one kernel
+    # (skpbd._gmr) for one query and for a batch alike. A model whose regression
     # differs (wrapped outputs, say) overrides these three on validated X.
     def _regress(self, X, return_cov: bool):
         """GMR moments (eq. 3.0.8, 3.0.14) for validated queries (N, n_in)."""
-        if X.shape[0] == 1:
-            mean, cov = _gmr.moments_row(self._gmr_row_terms_, X[0])
-            return mean[None], cov[None]
-        return _gmr.moments_batch(self._gmr_row_terms_, X, return_cov)
+        return _gmr.moments(self._gmr_terms_, X, return_cov)
 
     def _input_resp(self, X) -> np.ndarray | None:
         """Responsibilities of a chunk from its inputs alone, for partial_fit.
@@ -661,7 +702,7 @@ class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
 
     def _input_posterior(self, X) -> np.ndarray:
         """GMR input weights ``h_i(x)`` (eq. 3.0.5), (N, K)."""
-        return np.exp(_gmr.log_input_weights(self._gmr_terms_, X)[0])
+        return _gmr.input_weights(self._gmr_terms_, X)
 
     def _input_log_marginal(self, X) -> np.ndarray:
         """``log p(x)`` under the inputs' marginal mixture, (N,)."""
@@ -909,9 +950,19 @@ class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
         return inputs + list(self._output_names)
 
     def _resolve_columns(self, features, name: str) -> np.ndarray:
+        """Column indices of ``features``: indices, names, or a boolean mask."""
         names = self._joint_names()
+        values = np.atleast_1d(np.asarray(features, dtype=object))
+        is_bool = [isinstance(f, (bool, np.bool_)) for f in values]
+        if values.ndim == 1 and all(is_bool) and len(values) == len(names):
+            values = np.flatnonzero(values.astype(bool)).astype(object)
+        elif any(is_bool):
+            raise TypeError(
+                f"{name} must hold column indices or feature names, or be a "
+                f"boolean mask of length {len(names)}; got {features!r}."
+            )
         idx = []
-        for f in np.atleast_1d(np.asarray(features, dtype=object)):
+        for f in values:
             if isinstance(f, str):
                 if f not in names:
                     raise ValueError(f"{name}: unknown feature {f!r}; known: {names}.")
@@ -935,24 +986,121 @@ class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
         ----------
         X_in : array-like of shape (N, len(in_features))
             Observed values of the conditioning columns.
-        in_features : sequence of int or str
+        in_features : sequence of int or str, or boolean mask
             Columns of the joint variable ``[X, y]`` that are observed, as indices
-            or feature names (``x0, x1, ..., y0, ...`` unless names were given).
-        out_features : sequence of int or str, default=None
+            or feature names (``x0, x1, ..., y0, ...`` unless names were given),
+            or a boolean mask of length ``n_features_in_ + n_outputs_``. A bool
+            is never read as the index 0 or 1 (TypeError).
+        out_features : sequence of int or str, or boolean mask, default=None
             Columns to predict; default: all the others.
 
         Returns
         -------
         ConditionalMixture
             Per-query weights, component means and covariances, and the
-            moment-matched mean and covariance.
+            moment-matched mean and covariance;
+            :meth:`ConditionalMixture.to_gmm` turns one query's mixture into a
+            fitted :class:`~skpbd.mixture.GMM` to score or sample.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from skpbd.mixture import GMM
+        >>> rng = np.random.default_rng(0)
+        >>> Z = rng.normal(size=(300, 3)) @ [[1, 0.5, 0], [0, 1, 0.3], [0, 0, 1]]
+        >>> gmm = GMM(2, random_state=0).fit(Z)
+        >>> cond = gmm.condition([[0.0, 1.0]], in_features=[0, 2])
+        >>> cond.mean.shape, cond.weights.shape
+        ((1, 1), (1, 2))
+        >>> cond.to_gmm().n_features_in_
+        1
         """
         check_is_fitted(self)
         in_idx, out_idx, X_in = self._condition_args(X_in, in_features, out_features)
-        terms = self._gmr_terms(in_idx, out_idx)
-        weights, means, covs = _gmr.conditional_mixture(terms, X_in)
-        mean, cov = _gmr.moments(terms, X_in, return_cov=True)
-        return ConditionalMixture(weights, means, covs, mean, cov)
+        terms = self._split_terms(in_idx, out_idx)
+        return ConditionalMixture(
+            *_gmr.conditional_mixture(terms, X_in), *_gmr.moments(terms, X_in)
+        )
+
+    def _split_terms(self, in_idx, out_idx) -> _gmr.GMRTerms:
+        """GMR terms of one split, built once per split and fitted state.
+
+        ``condition`` is called again and again with the same split (once per
+        control tick, say); the terms (Cholesky factors, slopes) cost most of
+        a call. The cache holds copies of the parameters it was built from and
+        is used only while they are equal to the current ones, so a refit or
+        an edited parameter rebuilds it.
+        """
+        params = (self.weights_, self.means_, self.covariances_)
+        cache = getattr(self, "_split_cache", None)
+        if cache is None or not all(
+            np.array_equal(a, b) for a, b in zip(cache[0], params, strict=True)
+        ):
+            cache = self._split_cache = (tuple(np.copy(a) for a in params), {})
+        key = (tuple(in_idx.tolist()), tuple(out_idx.tolist()))
+        if key not in cache[1]:
+            cache[1][key] = self._gmr_terms(in_idx, out_idx)
+        return cache[1][key]
+
+    def marginalize(self, features):
+        """The exact marginal density of some columns, as a fitted ``GMM``.
+
+        The marginal of a Gaussian mixture keeps the weights and takes each
+        component's mean and covariance on the kept columns (integrating a
+        Gaussian over the other columns leaves its marginal Gaussian).
+
+        Parameters
+        ----------
+        features : sequence of int or str, or boolean mask
+            Columns of the joint variable ``[X, y]`` to keep, in the order
+            given, as indices, feature names (``x0, ..., y0, ...`` unless names
+            were given) or a boolean mask of length ``n_features_in_ +
+            n_outputs_``.
+
+        Returns
+        -------
+        GMM
+            A density over the kept columns (``n_features_in_`` of them, no
+            outputs), fitted without EM, with the same ``reg_covar`` and
+            ``random_state``; its ``covariance_type`` is ``"full"`` whatever
+            this model's (the covariances of a diagonal, tied or spherical, or
+            factor-analysis model, restricted to the kept columns).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from skpbd.mixture import GMM
+        >>> rng = np.random.default_rng(0)
+        >>> Z = rng.normal(size=(300, 3)) @ [[1, 0.5, 0], [0, 1, 0.3], [0, 0, 1]]
+        >>> gmm = GMM(2, random_state=0).fit(Z)
+        >>> marginal = gmm.marginalize([2, 0])
+        >>> marginal.means_.shape, marginal.covariances_.shape
+        ((2, 2), (2, 2, 2))
+        >>> bool(np.allclose(marginal.means_, gmm.means_[:, [2, 0]]))
+        True
+        """
+        from ._gmm import GMM  # _gmm builds on this module
+
+        check_is_fitted(self)
+        if np.ndim(self.means_) != 2:
+            raise TypeError(
+                f"{type(self).__name__}.marginalize needs one joint Gaussian per "
+                "component; build one first (e.g. TPGMM.to_gmm(frames))."
+            )
+        idx = self._resolve_columns(features, "features")
+        marginal = GMM.from_parameters(
+            self.weights_,
+            self.means_[:, idx],
+            self.covariances_[:, idx[:, None], idx],
+            reg_covar=self.reg_covar,
+            random_state=self.random_state,
+        )
+        if hasattr(self, "feature_names_in_"):
+            names = self._joint_names()
+            marginal.feature_names_in_ = np.asarray(
+                [names[i] for i in idx], dtype=object
+            )
+        return marginal
 
     def _condition_args(self, X_in, in_features, out_features):
         """Resolved column indices and validated queries for :meth:`condition`."""
@@ -980,9 +1128,3 @@ class BaseMixture(DocLinkMixin, DensityMixin, TransformerMixin, BaseEstimator):
         tags.target_tags.required = False
         tags.non_deterministic = False
         return tags
-
-
-# The one-row control lane skips scikit-learn's set_output wrapper when no
-# output container is configured (skpbd._output); subclasses that define their
-# own transform get the same through __init_subclass__.
-BaseMixture.transform = lean_transform(BaseMixture.transform)

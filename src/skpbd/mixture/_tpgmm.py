@@ -37,11 +37,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from .. import _gauss, _gmr
 from .._numeric import shifted_exp
-from .._validation import as_float_array, check_array_finite, check_real, fast_rows
+from .._validation import (
+    as_float_array,
+    check_array_finite,
+    check_real,
+    fast_fit_rows,
+    fast_rows,
+)
 from ..frames import check_frames
 from . import _estep, _stats, _tp_product
 from ._em import BaseMixture, ConditionalMixture, check_precisions
@@ -261,7 +267,7 @@ default='time'
                 "y must hold the local observations, shape (N, P, D), or one "
                 f"frame's outputs, shape (N, D) or (N,); got shape {y.shape}."
             )
-        X = self._fit_inputs(X)
+        X = fast_fit_rows(self, X)
         n, p, d = y.shape
         if n != X.shape[0]:
             raise ValueError(
@@ -278,32 +284,6 @@ default='time'
         self._n_joint = self.n_features_in_ + d
         self._output_names = [f"y{j}" for j in range(d)]
         return np.hstack([X, y])
-
-    def _fit_inputs(self, X) -> np.ndarray:
-        """``X`` validated for fitting with the tensor ``y`` (which scikit-learn's
-        validation does not take; it is checked by the caller).
-
-        A plain float64 2-D array takes a lane that does what
-        ``validate_data(self, X, reset=True)`` does for it (finite entries, at
-        least one row and column, ``n_features_in_`` set, a stale
-        ``feature_names_in_`` removed) for a tenth of the cost (it was 5% of the
-        whole fit in place, measured); anything else (lists, DataFrames, other
-        dtypes) goes through ``validate_data``.
-        """
-        if (
-            type(X) is np.ndarray
-            and X.dtype == np.float64
-            and X.ndim == 2
-            and X.shape[0] > 0
-            and X.shape[1] > 0
-        ):
-            if not np.isfinite(X.sum()) and not np.isfinite(X).all():
-                raise ValueError("Input X contains NaN or infinity.")
-            self.n_features_in_ = X.shape[1]
-            if hasattr(self, "feature_names_in_"):
-                del self.feature_names_in_
-            return X
-        return validate_data(self, X, dtype=np.float64, ensure_min_samples=1)
 
     def _joint_rows(self, X, y) -> np.ndarray:
         """Validated ``[X, y^(1), ..., y^(P)]`` rows for scoring."""
