@@ -502,7 +502,8 @@ def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
             m = np.einsum("kb,kob->ob", h, mu)  # eq. 3.0.8
             mean[cols] = m.T
             if return_cov:
-                total_covariance(h, mu - m, _within(block, h), out=cov[cols])
+                mu -= m  # the deviations, in place (mu is a fresh temporary)
+                total_covariance(h, mu, _within(block, h), out=cov[cols])
     _check_finite(mean)
     if return_cov:
         _check_finite(cov)
