@@ -1,4 +1,6 @@
-"""GMR, BIC, DS-GMR and stiffness on recorded handwriting (LASA data set).
+"""
+GMR, BIC, DS-GMR and stiffness on recorded handwriting (LASA data set)
+======================================================================
 
 Seven demonstrations of a handwritten shape from the LASA handwriting data set
 (Khansari-Zadeh and Billard, 2011), loaded with :func:`skpbd.datasets.load_lasa`
@@ -50,6 +52,9 @@ N_STD = 2.0
 OFFSETS = 8.0 * np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 DEMO_STYLE = {"color": "0.6", "linewidth": 0.8}
 BOX = {"facecolor": "white", "alpha": 0.85, "edgecolor": "0.8"}
+
+# sphinx-gallery runs the script from its folder without __file__.
+HERE = Path(globals().get("__file__", "plot.py")).resolve().parent
 
 
 def rescaled(data):
@@ -218,11 +223,13 @@ def figure(shape):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        description=(__doc__ or "").strip().partition("\n")[0]
+    )
     parser.add_argument(
         "--out",
         type=Path,
-        default=Path(__file__).resolve().parent / "output",
+        default=HERE / "output",
         help="directory for the PNG files",
     )
     args = parser.parse_args(argv)
