@@ -87,9 +87,20 @@ def map_blocks(fn: Callable[[slice], None], n: int, step: int, threads: int) -> 
         for cols in blocks:
             fn(cols)
         return
+    # One task per thread, each a contiguous run of blocks: fewer futures and
+    # each thread's data stay together in memory.
+    runs = [
+        blocks[len(blocks) * i // threads : len(blocks) * (i + 1) // threads]
+        for i in range(threads)
+    ]
+
+    def run(chunk):
+        for cols in chunk:
+            fn(cols)
+
     with (
         _controller().limit(limits=1, user_api="blas"),
-        ThreadPoolExecutor(min(threads, len(blocks))) as pool,
+        ThreadPoolExecutor(threads) as pool,
     ):
         # list() re-raises the first exception of a block.
-        list(pool.map(fn, blocks))
+        list(pool.map(run, runs))
