@@ -17,7 +17,7 @@ def _spd(rng, shape, d, scale=1.0):
 def test_cholesky_with_inverse_matches_scipy(d, shape):
     rng = np.random.default_rng(d)
     cov = _spd(rng, shape, d)
-    chol, inv_t, log_det = _gauss._cholesky_with_inverse(cov)
+    chol, inv_t, log_det = _gauss.cholesky_with_inverse(cov)
     assert chol.shape == cov.shape and inv_t.shape == cov.shape
     assert log_det.shape == shape
     for idx in np.ndindex(shape):
@@ -33,7 +33,7 @@ def test_cholesky_with_inverse_matches_scipy(d, shape):
 def test_inverse_factor_is_exactly_upper_triangular_and_whitens():
     rng = np.random.default_rng(0)
     cov = _spd(rng, (6,), 4)
-    _, inv_t, _ = _gauss._cholesky_with_inverse(cov)
+    _, inv_t, _ = _gauss.cholesky_with_inverse(cov)
     below = np.tril(np.ones((4, 4), dtype=bool), -1)
     assert (inv_t[:, below] == 0.0).all()
     # U = L^{-T}: U U^T is the precision, U^T Sigma U the identity.
@@ -52,7 +52,7 @@ def test_extreme_but_valid_scales(scale):
     """Tiny and huge covariances: still the exact factor and inverse factor."""
     rng = np.random.default_rng(1)
     cov = _spd(rng, (3,), 3, scale=scale)
-    chol, inv_t, log_det = _gauss._cholesky_with_inverse(cov)
+    chol, inv_t, log_det = _gauss.cholesky_with_inverse(cov)
     expected = _gauss.cholesky(cov)
     np.testing.assert_allclose(chol, expected, rtol=1e-12)
     np.testing.assert_allclose(
@@ -64,7 +64,7 @@ def test_extreme_but_valid_scales(scale):
 def test_ill_conditioned_falls_back_to_the_same_answer():
     """A precision beyond the augmentation's margin (entries ~1e210) still works."""
     cov = np.diag([1e-210, 1.0])[None]
-    chol, inv_t, log_det = _gauss._cholesky_with_inverse(cov)
+    chol, inv_t, log_det = _gauss.cholesky_with_inverse(cov)
     np.testing.assert_allclose(chol[0], np.diag([1e-105, 1.0]), rtol=1e-14)
     np.testing.assert_allclose(inv_t[0], np.diag([1e105, 1.0]), rtol=1e-14)
     assert log_det[0] == pytest.approx(np.log(1e-210), rel=1e-14)
@@ -73,15 +73,15 @@ def test_ill_conditioned_falls_back_to_the_same_answer():
 def test_bad_matrices_raise_the_precise_error():
     not_pd = np.array([[[1.0, 2.0], [2.0, 1.0]]])
     with pytest.raises(ValueError, match="component covariance is not symmetric"):
-        _gauss._cholesky_with_inverse(not_pd, name="component covariance")
+        _gauss.cholesky_with_inverse(not_pd, name="component covariance")
     nan = np.eye(2)[None].copy()
     nan[0, 1, 0] = np.nan
     with pytest.raises(ValueError, match="contains NaN or infinite"):
-        _gauss._cholesky_with_inverse(nan)
+        _gauss.cholesky_with_inverse(nan)
     inf = np.eye(2)[None].copy()
     inf[0, 1, 1] = np.inf
     with pytest.raises(ValueError, match="contains NaN or infinite"):
-        _gauss._cholesky_with_inverse(inf)
+        _gauss.cholesky_with_inverse(inf)
 
 
 def test_augmented_template_gives_leading_rows_of_the_inverse_transpose():

@@ -25,6 +25,7 @@ LOG_2PI = float(np.log(2.0 * np.pi))
 __all__ = [
     "affine",
     "cholesky",
+    "cholesky_with_inverse",
     "condition",
     "eigenvalue_floor",
     "inv_cholesky",
@@ -309,11 +310,11 @@ def product(
     mean_axis = axis + 1 if axis < 0 else axis
     # Each factor's precision Sigma_p^{-1} = U U^T from U = L^{-T}, and the
     # summed precision's factor, each from one LAPACK call.
-    _, inv_t, _ = _cholesky_with_inverse(covs, name="factor covariance")
+    _, inv_t, _ = cholesky_with_inverse(covs, name="factor covariance")
     precisions = inv_t @ np.swapaxes(inv_t, -1, -2)
     prec_sum = precisions.sum(axis=axis)
     info = np.einsum("...ij,...j->...i", precisions, means).sum(axis=mean_axis)
-    _, inv_sum_t, _ = _cholesky_with_inverse(prec_sum, name="summed precision")
+    _, inv_sum_t, _ = cholesky_with_inverse(prec_sum, name="summed precision")
     cov = inv_sum_t @ np.swapaxes(inv_sum_t, -1, -2)
     mean = np.einsum("...ij,...j->...i", cov, info)
     return mean, cov
@@ -363,7 +364,7 @@ def _augmented_template(n: int, m: int) -> np.ndarray:
     """``[[0, J^T], [J, c I_m]]`` of shape (n + m, n + m), read-only and shared.
 
     Copy it, write an SPD ``S`` (n, n) into the leading block and factorize: see
-    the comment above :func:`_cholesky_with_inverse`.
+    the comment above :func:`cholesky_with_inverse`.
     """
     key = (n, m)
     if key not in _AUGMENTED:
@@ -376,7 +377,7 @@ def _augmented_template(n: int, m: int) -> np.ndarray:
     return _AUGMENTED[key]
 
 
-def _cholesky_with_inverse(
+def cholesky_with_inverse(
     cov: np.ndarray, *, name: str = "covariance"
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``L``, ``L^{-T}`` and ``log|Sigma|`` of stacked SPD matrices, one LAPACK call.

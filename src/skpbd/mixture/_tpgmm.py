@@ -350,7 +350,7 @@ default='time'
 
     def _set_covariances(self, cov):
         """``covariances_`` and the factors derived from them (one LAPACK call)."""
-        _, factor, _ = _gauss._cholesky_with_inverse(cov, name="component covariance")
+        _, factor, _ = _gauss.cholesky_with_inverse(cov, name="component covariance")
         self.covariances_ = cov
         self.precisions_cholesky_ = factor  # U = L^{-T}, a view
         self.precisions_ = factor @ np.swapaxes(factor, -1, -2)

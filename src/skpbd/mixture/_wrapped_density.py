@@ -222,12 +222,12 @@ def circular_mean(
     return wrap(mean, period)
 
 
-def _nearest(data: np.ndarray, ref: np.ndarray, period: np.ndarray) -> np.ndarray:
+def nearest_images(data: np.ndarray, ref: np.ndarray, period: np.ndarray) -> np.ndarray:
     """Nearest-image differences ``wrap(xi_n - ref_k)``, shape (K, N, D)."""
     return wrap_signed(data[None, :, :] - ref[:, None, :], period)
 
 
-def _lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Mahalanobis distances of every lattice image, ``|L_k^{-1}(d_nk - v_m)|^2``.
 
     Expanded as ``|a|^2 - 2 a.b + |b|^2`` with the whitened deviations
@@ -297,8 +297,8 @@ def wrapped_log_prob(
     rows = max(1, BLOCK_ELEMENTS // (k * m))
     for start in range(0, n, rows):
         block = slice(start, start + rows)
-        white = _nearest(data[block], means, period) @ inv_t
-        maha = _lattice_maha(white, white_offsets)
+        white = nearest_images(data[block], means, period) @ inv_t
+        maha = lattice_maha(white, white_offsets)
         out[block] = np.transpose(const - 0.5 * maha, (1, 2, 0))
     return out
 
@@ -340,7 +340,7 @@ def lattice_stats(
     """
     # Non-periodic columns are taken around 0, so that d is the raw data there.
     centre = np.where(period > 0, ref, 0.0)
-    diff = _nearest(data, centre, period)  # (K, N, D)
+    diff = nearest_images(data, centre, period)  # (K, N, D)
     r = np.moveaxis(resp, -1, 0)  # (K, N, M)
     rho = r.sum(axis=2)  # (K, N)
     c = r.sum(axis=1)  # (K, M)

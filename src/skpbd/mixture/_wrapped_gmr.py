@@ -16,8 +16,8 @@ import numpy as np
 
 from .. import _gmr
 from ._wrapped_density import (
-    _lattice_maha,
-    _nearest,
+    lattice_maha,
+    nearest_images,
     circular_mean,
     lattice,
     wrap_signed,
@@ -119,10 +119,10 @@ def _input_log_weights(
     g = terms.gmr
     k = g.mean_in.shape[0]
     n, m = x_in.shape[0], terms.offsets_in.shape[0]
-    diff = _nearest(x_in, g.mean_in, terms.period_in)
+    diff = nearest_images(x_in, g.mean_in, terms.period_in)
     with np.errstate(over="ignore", invalid="ignore"):  # refused just below
         a = diff @ np.swapaxes(g.inv_chol_in, -1, -2)
-        maha = _lattice_maha(a, terms.whitened_offsets)  # (K, N, M)
+        maha = lattice_maha(a, terms.whitened_offsets)  # (K, N, M)
         log_p = terms.log_const[:, None, None] - 0.5 * maha
     log_p = np.swapaxes(log_p, 1, 2).reshape(k * m, n)
     if not np.isfinite(log_p.max(axis=0)).all():
