@@ -16,10 +16,10 @@ import numpy as np
 
 from .. import _gmr
 from ._wrapped_density import (
-    lattice_maha,
-    nearest_images,
     circular_mean,
     lattice,
+    lattice_maha,
+    nearest_images,
     wrap_signed,
 )
 
