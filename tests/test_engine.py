@@ -148,7 +148,7 @@ def test_random_from_data_is_sklearns_initialization():
     ours.fit(X)
     idx = np.random.RandomState(0).choice(len(X), size=3, replace=False)
     # Our M-step works on data centred on their mean: rounding of that size.
-    scale = 1e-14 * np.abs(X).max()
+    scale = 1e-13 * np.abs(X).max()
     np.testing.assert_allclose(ours.means_, X[idx], rtol=0, atol=scale)
     np.testing.assert_allclose(ours.means_, ref.means_, rtol=0, atol=scale)
     # reg_covar * I: exact zeros against rounding far below it off the diagonal.

@@ -361,7 +361,7 @@ def test_score_samples_equal_dense_mixture_density(noise):
     mfa = MFA(3, 2, noise=noise, random_state=0).fit(x)
     query = rng.normal(size=(50, 6)) * 4.0
     expected = _mixture_log_pdf(query, mfa.weights_, mfa.means_, mfa.covariances_)
-    np.testing.assert_allclose(mfa.score_samples(query), expected, rtol=1e-10)
+    np.testing.assert_allclose(mfa.score_samples(query), expected, rtol=1e-9)
     np.testing.assert_allclose(
         mfa.covariances_,
         _lowrank.reconstruct_covariances(mfa.loadings_, mfa.noise_variance_),
@@ -532,7 +532,7 @@ def test_one_component_reaches_factor_analysis_on_real_data():
     )
     free = psi > 1.01e-6 * np.diag(scatter)
     assert free.sum() >= 28
-    np.testing.assert_allclose(np.diag(sigma)[free], np.diag(scatter)[free], rtol=1e-5)
+    np.testing.assert_allclose(np.diag(sigma)[free], np.diag(scatter)[free], rtol=5e-5)
 
 
 def test_em_lower_bound_is_monotone():

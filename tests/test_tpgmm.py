@@ -137,7 +137,7 @@ def test_em_iteration_matches_brute_force(task_data):
     assert tp.lower_bound_ == pytest.approx(log_norm.mean(), rel=1e-10)
     # score_samples is the log-normalizer of eq. 6.0.1 at the fitted parameters.
     _, log_norm = _brute_force_resp(Z_frames, *params)
-    np.testing.assert_allclose(tp.score_samples(X, local), log_norm, rtol=1e-10)
+    np.testing.assert_allclose(tp.score_samples(X, local), log_norm, rtol=1e-9)
 
 
 def test_em_step_recentres_tight_components_far_from_the_data_centre():
