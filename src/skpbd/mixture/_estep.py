@@ -13,6 +13,8 @@ the peak memory stays O(N K).
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from .. import _gauss
@@ -103,11 +105,22 @@ class BlockedLogProb:
     def run(self, fn, out: np.ndarray, threads: int) -> None:
         """``into`` every block of ``out`` (K, N), then ``fn(cols, block)``."""
         n = self._data.n_samples
-        scratch = None
+        shape = (self._rows, min(self.step, n))
         if runs_serially(n, self.step, threads):
-            scratch = self._data.work("projection", (self._rows, min(self.step, n)))
+            shared = self._data.work("projection", shape)
+            buffers = None
+        else:
+            # One projection buffer per thread, kept across its blocks: a fresh
+            # 1 MiB array per block costs page faults on this kind of VM.
+            buffers = threading.local()
 
         def one(cols):
+            if buffers is None:
+                scratch = shared
+            else:
+                scratch = getattr(buffers, "projection", None)
+                if scratch is None:
+                    scratch = buffers.projection = np.empty(shape)
             block = out[:, cols]
             self.into(cols, block, scratch)
             fn(cols, block)
