@@ -13,13 +13,13 @@ from .._numeric import TINY_COUNT
 from .._validation import check_int
 from ._em import BaseMixture, ConditionalMixture
 from ._gmm import GMM
-from ._stats import m_step as stats_m_step
 from ._wrapped_density import (
     MAX_OFFSETS,
     check_period,
     circular_mean,
     lattice,
     lattice_stats,
+    m_step_from_stats,
     wrap,
     wrap_signed,
     wrapped_log_prob,
@@ -231,11 +231,13 @@ n_outputs_
         if not self._periodic:
             super()._m_step_from_stats(stats)
             return
-        weights, means, cov = stats_m_step(
-            stats, self.covariance_type, self.reg_covar, self.eigenvalue_floor
+        self.weights_, self.means_, cov = m_step_from_stats(
+            stats,
+            self.period_,
+            self.reg_covar,
+            self.covariance_type,
+            self.eigenvalue_floor,
         )
-        self.weights_ = weights
-        self.means_ = wrap(means, self.period_)
         self._set_covariances(cov)
 
     def _add_stats(self, a, b):

@@ -388,10 +388,38 @@ def m_step(
         Full matrices whatever ``covariance_type``.
     """
     stats = lattice_stats(data, resp, ref, period, offsets)
+    return m_step_from_stats(
+        stats, period, reg_covar, covariance_type, eigenvalue_floor
+    )
+
+
+def m_step_from_stats(
+    stats: MomentStats,
+    period: np.ndarray,
+    reg_covar: float,
+    covariance_type: str = "full",
+    eigenvalue_floor: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The shared M-step (:func:`skpbd.mixture._stats.m_step`) on statistics of
+    lattice images, with the periodic means wrapped into one period (eq. 2.3.6).
+
+    Parameters
+    ----------
+    stats : MomentStats
+        From :func:`lattice_stats`, or summed / averaged such statistics.
+    period : ndarray of shape (D,)
+    reg_covar, covariance_type, eigenvalue_floor
+        As in :func:`m_step`.
+
+    Returns
+    -------
+    weights, means, covariances
+        As in :func:`m_step`.
+    """
     weights, means, covariances = stats_m_step(
         stats, covariance_type, reg_covar, eigenvalue_floor
     )
-    return weights, wrap(means, period), covariances  # eq. 2.3.6
+    return weights, wrap(means, period), covariances
 
 
 # ---------------------------------------------------------------- wrapped GMR
