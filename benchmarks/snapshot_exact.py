@@ -152,6 +152,8 @@ def main(argv=None) -> int:
     got_old = snap["lqr_infinite_stiffness"]
     print(f"   before   error against exact {rel(got_old, exact_old):.2e}")
     d = int(round((-1 + (1 + 4 * rows.shape[1]) ** 0.5) / 2))
+    same = old.LQRImpedance(horizon="infinite").fit(rows).gains(rows).stiffness
+    print(f"   before, given the current rows: {rel(same, got):.2e} from current")
     moved = rel(rows[:, d:], rows_old[:, d:])
     print(
         f"   inputs: covariance block of the rows moved {moved:.2e}; the exact "
