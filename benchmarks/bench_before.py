@@ -13,7 +13,8 @@ Run from the repository root::
     python benchmarks/bench_before.py --before /work/wt-before/src [--repeat 9]
         [--only SUBSTRING]
 
-Fits run a fixed number of EM iterations (``tol=0``) from the same start.
+Fits run a fixed number of EM iterations (``tol=0``) from the same start, and
+MFA also to convergence (issue 11 replaced its M-step: fewer, dearer iterations).
 """
 
 from __future__ import annotations
@@ -131,6 +132,10 @@ def cases(lib) -> dict[str, object]:
     out["MFA(diag noise).fit 5k x 12, 10 iterations"] = lambda: lib.MFA(
         4, n_factors=3, max_iter=10, tol=0.0, random_state=0
     ).fit(Z[:, :2], Z[:, 2:])
+    for noise in ("diagonal", "isotropic"):  # issue 11 changed the M-step
+        out[f"MFA({noise}).fit 5k x 12 to convergence"] = lambda noise=noise: lib.MFA(
+            4, n_factors=3, noise=noise, random_state=0
+        ).fit(Z[:, :2], Z[:, 2:])
     mfa = lib.MFA(4, n_factors=3, random_state=0).fit(Z[:, :2], Z[:, 2:])
     out["MFA.predict(return_cov) 5k"] = lambda: mfa.predict(Z[:, :2], return_cov=True)
     out["MFA.score_samples 5k"] = lambda: mfa.score_samples(Z[:, :2], Z[:, 2:])
