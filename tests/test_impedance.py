@@ -226,6 +226,34 @@ def test_set_output_pandas():
     np.testing.assert_array_equal(out.to_numpy(), LQRImpedance().fit(X).transform(X))
 
 
+
+@pytest.mark.parametrize("feedforward", [False, True])
+def test_one_row_transform_layout_and_global_pandas_output(feedforward):
+    """The one-row transform (a view of the gain stack) is [vec Kp, vec Kv, F];
+    with scikit-learn's global ``transform_output="pandas"`` it is a DataFrame
+    (the lean dispatcher steps aside)."""
+    pd = pytest.importorskip("pandas")
+    from sklearn import config_context
+
+    rng = np.random.default_rng(5)
+    d = 3
+    X, _, _ = _random_rows(rng, 3, d)
+    est = LQRImpedance(control_cost=0.1, feedforward=feedforward).fit(X)
+    row = X[1:2].copy()
+    out = est.transform(row)
+    kp, kv, ff = est.gains(row)
+    width = 2 * d * d + (d if feedforward else 0)
+    assert out.shape == (1, width)
+    np.testing.assert_array_equal(out[0, : d * d], kp.ravel())
+    np.testing.assert_array_equal(out[0, d * d : 2 * d * d], kv.ravel())
+    if feedforward:
+        np.testing.assert_array_equal(out[0, 2 * d * d :], ff.ravel())
+    with config_context(transform_output="pandas"):
+        frame = est.transform(row)
+    assert isinstance(frame, pd.DataFrame)
+    assert list(frame.columns) == list(est.get_feature_names_out())
+    np.testing.assert_array_equal(frame.to_numpy(), out)
+
 # ------------------------------------------------------------- finite horizon
 
 

@@ -25,7 +25,6 @@ so.
 
 from __future__ import annotations
 
-import contextlib
 import math
 
 import numpy as np
@@ -167,8 +166,6 @@ def gains_from_eig(eigvec, roots, similarity=None):
     return left @ both @ right
 
 
-_NO_CONTEXT = contextlib.nullcontext()
-
 # Gains below this bound (about 1e307, under the float64 maximum 1.8e308 with
 # room for rounding) cannot overflow when assembled from their eigenvalues.
 _SAFE_GAIN = 1e307
@@ -292,14 +289,11 @@ def _scaled_gain(gain: float, k):
 def _normalized(cov: np.ndarray):
     """``(cov / 4^k, k)`` per matrix (the scaling law; exact in binary).
 
-    Refuses a matrix whose largest diagonal entry is not positive. For one
-    matrix (N = 1) ``k`` is an int and the result has shape (D, D); for a
-    stack ``k`` has shape (N, 1).
+    Refuses a matrix whose largest diagonal entry is not positive; ``k`` has
+    shape (N, 1). (One matrix is normalized by :func:`_row_spectrum` or
+    :func:`_planar_row`, on Python floats.)
     """
-    n, d, _ = cov.shape
-    if n == 1:
-        k = _exponent(max(map(cov.item, range(0, d * d, d + 1))))
-        return (np.ldexp(cov[0], -2 * k) if k else cov[0]), k
+    n = len(cov)
     peak = cov.diagonal(axis1=1, axis2=2).max(axis=1)
     bad = ~(peak > 0.0)
     if bad.any():
@@ -316,6 +310,37 @@ def _row_eigh(mat: np.ndarray, cost_factor: np.ndarray | None):
     if cost_factor is not None:
         mat = cost_factor.T @ mat @ cost_factor
     return lapack.dsyev(mat, lower=1)
+
+
+def _row_spectrum(mat: np.ndarray, cost_factor: np.ndarray | None):
+    """Eigenpairs of ``L^T Sigma L / 4^k`` for one matrix, eigenvalues as floats.
+
+    ``numpy.linalg.eigh`` costs more in argument handling than in arithmetic
+    for a 3 x 3 matrix, so LAPACK's ``dsyev`` is called directly. Inside
+    ``_UNSCALED`` normalizing changes no bit, so the matrix is solved as it is
+    and normalized only when its largest eigenvalue falls outside. The checks
+    run on the eigenvalues as Python floats (a list): cheaper than indexing
+    the array for each.
+
+    Returns
+    -------
+    eigval : ndarray of shape (D,)
+    lams : list of D floats
+        ``eigval``, ascending, ``lambda_min > D eps lambda_max``.
+    eigvec : ndarray of shape (D, D)
+    k : int
+    """
+    eigval, eigvec, info = _row_eigh(mat, cost_factor)
+    lams = eigval.tolist()
+    k = 0
+    if not (info == 0 and _UNSCALED[0] <= lams[-1] <= _UNSCALED[1]):
+        k = _exponent(max(mat.diagonal().tolist()))
+        if k:
+            eigval, eigvec, info = _row_eigh(np.ldexp(mat, -2 * k), cost_factor)
+            lams = eigval.tolist()
+    if info != 0 or not lams[0] > len(lams) * EPS * abs(lams[-1]):
+        raise _not_spd(0)
+    return eigval, lams, eigvec, k
 
 
 def spd_eigh(cov: np.ndarray, cost_factor: np.ndarray | None = None):
@@ -344,18 +369,7 @@ def spd_eigh(cov: np.ndarray, cost_factor: np.ndarray | None = None):
     """
     n, d, _ = cov.shape
     if n == 1:
-        # numpy.linalg.eigh costs more in argument handling than in arithmetic
-        # for a 3 x 3 matrix. Inside _UNSCALED normalizing changes no bit, so
-        # one row is solved as it is and normalized only when its largest
-        # eigenvalue falls outside.
-        eigval, eigvec, info = _row_eigh(cov[0], cost_factor)
-        k = 0
-        if not (info == 0 and _UNSCALED[0] <= eigval[-1] <= _UNSCALED[1]):
-            mat, k = _normalized(cov)
-            if k:
-                eigval, eigvec, info = _row_eigh(mat, cost_factor)
-        if info != 0 or not eigval[0] > d * EPS * abs(eigval[-1]):
-            raise _not_spd(0)
+        eigval, _, eigvec, k = _row_spectrum(cov[0], cost_factor)
         return eigval, eigvec, k
     cov, k = _normalized(cov)
     if cost_factor is not None:
@@ -418,51 +432,62 @@ def covariance_gains(
     (2.0, 2.0)
     """
     if cov.shape[-1] == 2 and cost_factor is None:
-        return _planar(cov, gain, velocity_cost)
+        if len(cov) == 1:
+            return _planar_row(cov, gain, velocity_cost)
+        return _planar_batch(cov, gain, velocity_cost)
     factor, similarity = (None, None) if cost_factor is None else cost_factor
-    eigval, eigvec, k = spd_eigh(cov, factor)
+    if len(cov) > 1:
+        eigval, eigvec, k = spd_eigh(cov, factor)
+    else:  # one row: the checks and the eigenvalue map on Python floats
+        eigval, lams, eigvec, k = _row_spectrum(cov[0], factor)
+        if similarity is None:
+            scaled = _scaled_gain(gain, k)
+            # The entries of W diag(k) W^T are at most max(k) (orthonormal W),
+            # and the smallest eigenvalue (first) gives the largest kp and kv:
+            # below _SAFE_GAIN nothing can overflow and no check is needed.
+            kp_max = scaled / math.sqrt(lams[0])
+            if kp_max < _SAFE_GAIN and 2.0 * kp_max + velocity_cost < _SAFE_GAIN:
+                pairs = [stiffness_roots(v, scaled, velocity_cost, math) for v in lams]
+                kp, kv = zip(*pairs, strict=True)
+                return gains_from_eig(eigvec, np.array(kp + kv).reshape(2, 1, -1))
     scaled = _scaled_gain(gain, k)
-    if len(cov) == 1 and similarity is None:
-        # The entries of W diag(k) W^T are at most max(k) (orthonormal W), and
-        # the smallest eigenvalue (first) gives the largest kp and kv: below
-        # _SAFE_GAIN nothing can overflow and no check is needed.
-        kp_max = scaled / math.sqrt(eigval[0])
-        if kp_max < _SAFE_GAIN and 2.0 * kp_max + velocity_cost < _SAFE_GAIN:
-            lams = eigval.tolist()
-            pairs = [stiffness_roots(v, scaled, velocity_cost, math) for v in lams]
-            kp, kv = zip(*pairs, strict=True)
-            return gains_from_eig(eigvec, np.array(kp + kv).reshape(2, 1, -1))
     with np.errstate(over="ignore", invalid="ignore"):  # checked below
         roots = np.array(stiffness_roots(eigval, scaled, velocity_cost))
         both = gains_from_eig(eigvec, roots, similarity)
     return _check_finite(both if len(cov) > 1 else both[:, None])
 
 
-def _planar(cov: np.ndarray, gain: float, velocity_cost: float) -> np.ndarray:
-    """``covariance_gains`` for ``D = 2``, scalar ``R``: floats for one row."""
-    if len(cov) == 1:  # one row: Python floats
-        a, _, b, c = cov.ravel().tolist()  # the lower triangle, as dsyev reads
-        k = _exponent(max(a, c))
-        if k:
-            a, b, c = (math.ldexp(v, -2 * k) for v in (a, b, c))
-        xp = math
-    else:
-        cov, k = _normalized(cov)
-        a, b, c, k, xp = cov[:, 0, 0], cov[:, 1, 0], cov[:, 1, 1], k[:, 0], np
-    # Python floats never warn; arrays may overflow where the gains do (checked).
-    scaled = _scaled_gain(gain, k)
-    with np.errstate(over="ignore", invalid="ignore") if xp is np else _NO_CONTEXT:
-        lam_max, unit_min = planar_spectrum(a, b, c, xp)
+def _planar_row(cov: np.ndarray, gain: float, velocity_cost: float) -> np.ndarray:
+    """``covariance_gains`` for one row, ``D = 2``, scalar ``R``: Python floats."""
+    a, _, b, c = cov.ravel().tolist()  # the lower triangle, as dsyev reads
+    k = _exponent(max(a, c))
+    if k:
+        a, b, c = math.ldexp(a, -2 * k), math.ldexp(b, -2 * k), math.ldexp(c, -2 * k)
+    gain = _scaled_gain(gain, k)
+    lam_max, unit_min = planar_spectrum(a, b, c, math)
+    # lambda_min <= 2 eps lambda_max: not positive definite, as for eigh.
+    if not unit_min > 2.0 * EPS:
+        raise _not_spd(0)
+    entries = planar_gains(a, b, c, lam_max, unit_min, gain, velocity_cost, math)
+    if not math.isfinite(sum(entries)) and not all(map(math.isfinite, entries)):
+        raise _unrepresentable()
+    # A flat list converts 2.5x faster than the nested one.
+    return np.array(entries).reshape(2, 1, 2, 2)
+
+
+def _planar_batch(cov: np.ndarray, gain: float, velocity_cost: float) -> np.ndarray:
+    """``covariance_gains`` for a stack, ``D = 2``, scalar ``R``: arrays."""
+    cov, k = _normalized(cov)
+    a, b, c = cov[:, 0, 0], cov[:, 1, 0], cov[:, 1, 1]
+    scaled = _scaled_gain(gain, k[:, 0])
+    # Arrays may overflow where the gains do (checked).
+    with np.errstate(over="ignore", invalid="ignore"):
+        lam_max, unit_min = planar_spectrum(a, b, c, np)
         # lambda_min <= 2 eps lambda_max: not positive definite, as for eigh.
         spd = unit_min > 2.0 * EPS
-        if not (spd if xp is math else spd.all()):
-            raise _not_spd(0 if xp is math else int(np.argmin(spd)))
-        entries = planar_gains(a, b, c, lam_max, unit_min, scaled, velocity_cost, xp)
-    if xp is math:
-        # A flat list converts 2.5x faster than the nested one.
-        if not math.isfinite(sum(entries)) and not all(map(math.isfinite, entries)):
-            raise _unrepresentable()
-        return np.array(entries).reshape(2, 1, 2, 2)
+        if not spd.all():
+            raise _not_spd(int(np.argmin(spd)))
+        entries = planar_gains(a, b, c, lam_max, unit_min, scaled, velocity_cost, np)
     both = np.array(entries).reshape(2, 2, 2, -1).transpose(0, 3, 1, 2)
     return _check_finite(np.ascontiguousarray(both))
 

@@ -14,11 +14,11 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy import linalg
-from sklearn.base import BaseEstimator, TransformerMixin
+from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .._doc_link import DocLinkMixin
-from .._validation import check_choice, check_real, fast_rows
+from .._validation import FastTransformMixin, check_choice, check_real, fast_rows
 from ._checks import (
     SYMMETRY_RTOL,
     as_real_array,
@@ -66,7 +66,7 @@ def _n_dims_from_width(width: int) -> int:
     return d
 
 
-class LQRImpedance(DocLinkMixin, TransformerMixin, BaseEstimator):
+class LQRImpedance(DocLinkMixin, FastTransformMixin, BaseEstimator):
     """Minimal-intervention stiffness and damping from GMR means and covariances.
 
     Each input row ``[mu_t, vec(Sigma_t)]`` (``D + D**2`` columns, ``vec``
@@ -225,18 +225,7 @@ class LQRImpedance(DocLinkMixin, TransformerMixin, BaseEstimator):
             magnitude, subnormal included, otherwise give finite gains (the
             scaling law of eq. 5.2.10, see ``_double_integrator``).
         """
-        if not hasattr(self, "n_dims_"):
-            check_is_fitted(self)
-        X = fast_rows(self, X, self.n_features_in_)
-        d = self.n_dims_
-        cov = self._checked_covariances(X[:, d:].reshape(-1, d, d))
-        if self.horizon == "finite":
-            return self._finite(X[:, :d], cov)
-        if self._closed_form:  # one row or many: the same kernel
-            both = covariance_gains(cov, self._gain, self._velocity, self._cost_factor)
-        else:
-            both = self._per_row_are(cov)
-        ff = np.zeros((len(X), d)) if self.feedforward else None
+        both, ff = self._stacked_gains(X)
         return ImpedanceGains(both[0], both[1], ff)
 
     def transform(self, X) -> np.ndarray:
@@ -251,14 +240,10 @@ class LQRImpedance(DocLinkMixin, TransformerMixin, BaseEstimator):
         ndarray of shape (N, 2 D**2) or (N, 2 D**2 + D)
             Column names from :meth:`get_feature_names_out`.
         """
-        kp, kv, ff = self.gains(X)
-        n, dd = len(kp), self.n_dims_**2
-        out = np.empty((n, 2 * dd + (0 if ff is None else self.n_dims_)))
-        out[:, :dd] = kp.reshape(n, dd)
-        out[:, dd : 2 * dd] = kv.reshape(n, dd)
-        if ff is not None:
-            out[:, 2 * dd :] = ff
-        return out
+        both, ff = self._stacked_gains(X)
+        # [Kp_t, Kv_t] per row; one row is a view of the stack, not a copy.
+        out = both.swapaxes(0, 1).reshape(both.shape[1], -1)
+        return out if ff is None else np.concatenate((out, ff), axis=1)
 
     def get_feature_names_out(self, input_features=None) -> np.ndarray:
         """``stiffness_i_j``, ``damping_i_j`` (and ``feedforward_i``) names.
@@ -291,6 +276,21 @@ class LQRImpedance(DocLinkMixin, TransformerMixin, BaseEstimator):
         return tags
 
     # ----------------------------------------------------------------- helpers
+
+    def _stacked_gains(self, X) -> tuple[np.ndarray, np.ndarray | None]:
+        """``[Kp, Kv]`` of shape (2, N, D, D) and the feedforward (or None)."""
+        if not hasattr(self, "n_dims_"):
+            check_is_fitted(self)
+        X = fast_rows(self, X, self.n_features_in_)
+        d = self.n_dims_
+        cov = self._checked_covariances(X[:, d:].reshape(-1, d, d))
+        if self.horizon == "finite":
+            return self._finite(X[:, :d], cov)
+        if self._closed_form:  # one row or many: the same kernel
+            both = covariance_gains(cov, self._gain, self._velocity, self._cost_factor)
+        else:
+            both = self._per_row_are(cov)
+        return both, (np.zeros((len(X), d)) if self.feedforward else None)
 
     @staticmethod
     def _checked_covariances(cov: np.ndarray) -> np.ndarray:
@@ -345,27 +345,27 @@ class LQRImpedance(DocLinkMixin, TransformerMixin, BaseEstimator):
         q[:, d:, d:] = self._qv_matrix
         return q
 
-    def _per_row_are(self, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One ARE per row: the velocity cost has no closed form here."""
+    def _per_row_are(self, cov: np.ndarray) -> np.ndarray:
+        """One ARE per row (the velocity cost has no closed form): ``[Kp, Kv]``."""
         d = self.n_dims_
         a, b = double_integrator(d)
         q = self._state_costs(cov)
-        kp = np.empty((len(cov), d, d))
-        kv = np.empty((len(cov), d, d))
+        both = np.empty((2, len(cov), d, d))
         r_factor = linalg.cho_factor(self._r_matrix)
         for t in range(len(cov)):
             p = solve_continuous_are(a, b, q[t], self._r_matrix)
             k = linalg.cho_solve(r_factor, b.T @ p)  # K = R^{-1} B^T P
-            kp[t], kv[t] = k[:, :d], k[:, d:]
-        return kp, kv
+            both[0, t], both[1, t] = k[:, :d], k[:, d:]
+        return both
 
-    def _finite(self, mean: np.ndarray, cov: np.ndarray) -> ImpedanceGains:
+    def _finite(self, mean: np.ndarray, cov: np.ndarray):
         """Backward recursion over the rows taken as consecutive time steps.
 
         The double integrator is invariant to a constant shift of the position
         (``A [c; 0] = 0``) and the cost depends on ``x_hat_t - x`` only, so the
         gains and the feedforward are those of the reference centred on the
-        midpoint of its range: exact, and finite for any finite mean.
+        midpoint of its range: exact, and finite for any finite mean. Returns
+        ``[Kp, Kv]`` of shape (2, N, D, D) and the feedforward (N, D) or None.
         """
         d = self.n_dims_
         a, b = double_integrator(d)
@@ -381,9 +381,8 @@ class LQRImpedance(DocLinkMixin, TransformerMixin, BaseEstimator):
             reference=ref,
             terminal_cost=self.terminal_cost * q[-1],
         )
+        # K_t = [Kp_t, Kv_t] of shape (D, 2D) -> the stack (2, N, D, D).
+        n = len(mean)
+        both = sol.gains.reshape(n, d, 2, d).transpose(2, 0, 1, 3)
         ff = sol.feedforward if self.feedforward else None
-        return ImpedanceGains(
-            np.ascontiguousarray(sol.gains[:, :, :d]),
-            np.ascontiguousarray(sol.gains[:, :, d:]),
-            ff,
-        )
+        return np.ascontiguousarray(both), ff
