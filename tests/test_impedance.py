@@ -226,7 +226,6 @@ def test_set_output_pandas():
     np.testing.assert_array_equal(out.to_numpy(), LQRImpedance().fit(X).transform(X))
 
 
-
 @pytest.mark.parametrize("feedforward", [False, True])
 def test_one_row_transform_layout_and_global_pandas_output(feedforward):
     """The one-row transform (a view of the gain stack) is [vec Kp, vec Kv, F];
@@ -253,6 +252,7 @@ def test_one_row_transform_layout_and_global_pandas_output(feedforward):
     assert isinstance(frame, pd.DataFrame)
     assert list(frame.columns) == list(est.get_feature_names_out())
     np.testing.assert_array_equal(frame.to_numpy(), out)
+
 
 # ------------------------------------------------------------- finite horizon
 
