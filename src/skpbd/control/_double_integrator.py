@@ -148,8 +148,9 @@ def gains_from_eig(eigvec, roots, similarity=None):
     ----------
     eigvec : ndarray of shape (N, D, D) or (D, D)
         ``W`` (columns).
-    roots : ndarray of shape (2, N, D) or (2, D)
-        ``kp_i^{1/2}`` and ``kv_i^{1/2}``.
+    roots : ndarray of shape (2, N, 1, D) or (2, 1, D)
+        ``kp_i^{1/2}`` and ``kv_i^{1/2}``, as rows that scale the columns of
+        ``eigvec``.
     similarity : tuple of two ndarrays of shape (D, D), optional
         ``(L^{-T}, L^T)``; None for a scalar ``R`` (the gains are symmetric).
 
@@ -158,7 +159,7 @@ def gains_from_eig(eigvec, roots, similarity=None):
     ndarray of shape (2, N, D, D) or (2, D, D)
         ``[Kp, Kv]``.
     """
-    half = eigvec * roots[..., None, :]
+    half = eigvec * roots
     both = half @ half.swapaxes(-1, -2)
     if similarity is None:
         return both
@@ -309,7 +310,7 @@ def _row_eigh(mat: np.ndarray, cost_factor: np.ndarray | None):
     """LAPACK ``dsyev`` of ``L^T mat L`` (lower triangle): eigval, eigvec, info."""
     if cost_factor is not None:
         mat = cost_factor.T @ mat @ cost_factor
-    return lapack.dsyev(mat, lower=1)
+    return lapack.dsyev(mat, 1, 1)  # compute_v, lower (positional: cheaper)
 
 
 def _row_spectrum(mat: np.ndarray, cost_factor: np.ndarray | None):
@@ -449,21 +450,22 @@ def covariance_gains(
             if kp_max < _SAFE_GAIN and 2.0 * kp_max + velocity_cost < _SAFE_GAIN:
                 pairs = [stiffness_roots(v, scaled, velocity_cost, math) for v in lams]
                 kp, kv = zip(*pairs, strict=True)
-                return gains_from_eig(eigvec, np.array(kp + kv).reshape(2, 1, -1))
+                return gains_from_eig(eigvec, np.array(kp + kv).reshape(2, 1, 1, -1))
     scaled = _scaled_gain(gain, k)
     with np.errstate(over="ignore", invalid="ignore"):  # checked below
         roots = np.array(stiffness_roots(eigval, scaled, velocity_cost))
-        both = gains_from_eig(eigvec, roots, similarity)
+        both = gains_from_eig(eigvec, roots[..., None, :], similarity)
     return _check_finite(both if len(cov) > 1 else both[:, None])
 
 
 def _planar_row(cov: np.ndarray, gain: float, velocity_cost: float) -> np.ndarray:
     """``covariance_gains`` for one row, ``D = 2``, scalar ``R``: Python floats."""
-    a, _, b, c = cov.ravel().tolist()  # the lower triangle, as dsyev reads
-    k = _exponent(max(a, c))
-    if k:
+    [[[a, _], [b, c]]] = cov.tolist()  # the lower triangle, as dsyev reads
+    peak = max(a, c)
+    if not _UNSCALED[0] <= peak <= _UNSCALED[1]:  # also when peak <= 0
+        k = _exponent(peak)
         a, b, c = math.ldexp(a, -2 * k), math.ldexp(b, -2 * k), math.ldexp(c, -2 * k)
-    gain = _scaled_gain(gain, k)
+        gain = _scaled_gain(gain, k)
     lam_max, unit_min = planar_spectrum(a, b, c, math)
     # lambda_min <= 2 eps lambda_max: not positive definite, as for eigh.
     if not unit_min > 2.0 * EPS:
@@ -609,5 +611,5 @@ def double_integrator_gains(
         root = np.sqrt(np.maximum(eigval, 0.0)) / math.sqrt(r)
         kp_eig = np.ldexp(root, k[:, None])
         roots = np.sqrt([kp_eig, np.sqrt(2.0 * kp_eig + velocity)])
-        both = _check_finite(gains_from_eig(eigvec, roots, similarity))
+        both = _check_finite(gains_from_eig(eigvec, roots[..., None, :], similarity))
     return both[0].reshape(shape), both[1].reshape(shape)
