@@ -3,6 +3,7 @@
 Run from the repository root::
 
     python benchmarks/bench_control.py [--repeat R] [--blas-threads T] [--before SRC]
+        [--online-only]
 
 Both sides run in this one process on the same data, interleaved repeat by
 repeat; medians, the min-max spread and the ratio of the medians are printed
@@ -14,10 +15,12 @@ with the current one, printing current/previous for every figure:
    closed form eq. 5.2.10, batched) against a loop of
    ``scipy.linalg.solve_continuous_are`` on ``Q = diag(Sigma_t^{-1}, 0)``,
    ``R = r I``. Goal: >= 200x, same gains to 1e-8 (relative).
-2. Online: the gains of one row (a (1, 12) float64 ndarray), ``gains`` and
-   ``transform``, as a ratio to an anchor timed in the same run: scikit-learn's
+2. Online: the gains of one row (a (1, D + D**2) float64 ndarray) for D = 1,
+   2 (the planar closed form) and 3, ``gains`` and ``transform``, as a ratio
+   to an anchor timed in the same run: scikit-learn's
    ``GaussianMixture.score_samples`` on one 4-D row with K = 10 (issue 9).
-   Goal: ``gains`` <= 0.08x the anchor.
+   Goals: ``gains`` for D = 3 <= 0.08x the anchor; with ``--before``, each
+   one-row figure <= 1.10x the previous version's.
 3. Finite horizon with feedforward, 1,000 steps, D=3 (the backward Riccati
    recursion): time, and its ratio to the infinite-horizon batch of 1.
 4. For information: one ``solve_continuous_are`` of the D=3 double integrator,
@@ -129,42 +132,48 @@ def anchor_model() -> tuple[GaussianMixture, np.ndarray]:
 
 
 def bench_online(rows, repeat, before):
-    est = LQRImpedance(control_cost=R).fit(rows)
-    row = rows[:1].copy()
+    """One row through ``gains`` and ``transform`` for D = 1, 2, 3 (2: planar)."""
     gmm, query = anchor_model()
-    fns = {
-        "anchor": lambda: gmm.score_samples(query),
-        "gains": lambda: est.gains(row),
-        "transform": lambda: est.transform(row),
-    }
-    if before is not None:
-        old = before.LQRImpedance(control_cost=R).fit(rows)
-        fns["before gains"] = lambda: old.gains(row)
-        fns["before transform"] = lambda: old.transform(row)
+    fns = {"anchor": lambda: gmm.score_samples(query)}
+    lanes = {}
+    for d in (1, 2, 3):
+        d_rows = rows if d == D else gmr_rows(2, d, np.random.default_rng(0))
+        est = LQRImpedance(control_cost=R).fit(d_rows)
+        row = d_rows[:1].copy()
+        lanes[d] = (est, row, d_rows[:2])
+        fns[f"gains D={d}"] = lambda e=est, r=row: e.gains(r)
+        fns[f"transform D={d}"] = lambda e=est, r=row: e.transform(r)
+        if before is not None:
+            old = before.LQRImpedance(control_cost=R).fit(d_rows)
+            fns[f"before gains D={d}"] = lambda e=old, r=row: e.gains(r)
+            fns[f"before transform D={d}"] = lambda e=old, r=row: e.transform(r)
     times = interleaved(fns, repeat=repeat, number=2000)
-    one = est.gains(row)
-    batch = est.gains(rows[:2])
-    agree = max(
-        np.abs(one.stiffness[0] - batch.stiffness[0]).max()
-        / np.abs(batch.stiffness[0]).max(),
-        np.abs(one.damping[0] - batch.damping[0]).max()
-        / np.abs(batch.damping[0]).max(),
-    )
     anchor = median(times["anchor"])
-    print(f"2. online: one (1, {rows.shape[1]}) float64 row, D={D}")
+    print(f"2. online: one float64 row [mean, vec(cov)], D = 1, 2, 3 (D={D}: the goal)")
     for name in times:
-        goal = "  (goal <= 0.08x)" if name == "gains" else ""
+        goal = "  (goal <= 0.08x)" if name == f"gains D={D}" else ""
         print(
-            f"   {name:16s} {spread(times[name], 1e6, 'us')} per call, "
+            f"   {name:22s} {spread(times[name], 1e6, 'us')} per call, "
             f"{median(times[name]) / anchor:.3f}x the anchor{goal}"
         )
     print("   anchor: sklearn GaussianMixture(10).score_samples, one 4-D row")
     if before is not None:
-        print(
-            f"   ours/before gains {versus(times, 'gains', 'before gains')}, "
-            f"transform {versus(times, 'transform', 'before transform')}"
-        )
-    print(f"   one-row lane vs batch path, max relative diff {agree:.1e}")
+        for d in (1, 2, 3):
+            print(
+                f"   ours/before D={d}: gains "
+                f"{versus(times, f'gains D={d}', f'before gains D={d}')}, transform "
+                f"{versus(times, f'transform D={d}', f'before transform D={d}')}"
+                "  (goal <= 1.10)"
+            )
+    agree = 0.0
+    for est, row, two in lanes.values():
+        one, batch = est.gains(row), est.gains(two)
+        for got, want in (
+            (one.stiffness, batch.stiffness),
+            (one.damping, batch.damping),
+        ):
+            agree = max(agree, np.abs(got[0] - want[0]).max() / np.abs(want[0]).max())
+    print(f"   one-row lane vs batch path (D = 1, 2, 3), max relative diff {agree:.1e}")
 
 
 def bench_finite(rows, t_infinite, repeat, before):
@@ -236,12 +245,20 @@ def main() -> None:
         default=None,
         help="source folder of a previous skpbd to time against, same run",
     )
+    parser.add_argument(
+        "--online-only",
+        action="store_true",
+        help="run section 2 (one-row lanes) only: a few seconds",
+    )
     args = parser.parse_args()
     if args.blas_threads is not None:
         threadpool_limits(args.blas_threads, user_api="blas")
     before = None if args.before is None else load_before(args.before)
     print(blas_line())
     rows = gmr_rows(N, D, np.random.default_rng(0))
+    if args.online_only:
+        bench_online(rows, args.repeat, before)
+        return
     t_inf = bench_infinite(rows, args.repeat, before)
     bench_online(rows, args.repeat, before)
     bench_finite(rows, t_inf, args.repeat, before)

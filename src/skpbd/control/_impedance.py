@@ -225,7 +225,7 @@ class LQRImpedance(DocLinkMixin, FastTransformMixin, BaseEstimator):
             magnitude, subnormal included, otherwise give finite gains (the
             scaling law of eq. 5.2.10, see ``_double_integrator``).
         """
-        both, ff = self._stacked_gains(X)
+        both, ff = self._gain_stack(X)
         return ImpedanceGains(both[0], both[1], ff)
 
     def transform(self, X) -> np.ndarray:
@@ -240,7 +240,7 @@ class LQRImpedance(DocLinkMixin, FastTransformMixin, BaseEstimator):
         ndarray of shape (N, 2 D**2) or (N, 2 D**2 + D)
             Column names from :meth:`get_feature_names_out`.
         """
-        both, ff = self._stacked_gains(X)
+        both, ff = self._gain_stack(X)
         # [Kp_t, Kv_t] per row; one row is a view of the stack, not a copy.
         out = both.swapaxes(0, 1).reshape(both.shape[1], -1)
         return out if ff is None else np.concatenate((out, ff), axis=1)
@@ -277,31 +277,36 @@ class LQRImpedance(DocLinkMixin, FastTransformMixin, BaseEstimator):
 
     # ----------------------------------------------------------------- helpers
 
-    def _stacked_gains(self, X) -> tuple[np.ndarray, np.ndarray | None]:
-        """``[Kp, Kv]`` of shape (2, N, D, D) and the feedforward (or None)."""
+    def _gain_stack(self, X) -> tuple[np.ndarray, np.ndarray | None]:
+        """``[Kp, Kv]`` of shape (2, N, D, D) and the feedforward (N, D) or None."""
         if not hasattr(self, "n_dims_"):
             check_is_fitted(self)
         X = fast_rows(self, X, self.n_features_in_)
         d = self.n_dims_
-        cov = self._checked_covariances(X[:, d:].reshape(-1, d, d))
+        cov = X[:, d:].reshape(-1, d, d)
+        # Blocks equal to their transpose bit for bit (as a mixture's transform
+        # writes them) need no tolerance test.
+        if cov.tobytes() != cov.swapaxes(1, 2).tobytes():
+            self._check_near_symmetric(cov)
         if self.horizon == "finite":
-            return self._finite(X[:, :d], cov)
-        if self._closed_form:  # one row or many: the same kernel
-            both = covariance_gains(cov, self._gain, self._velocity, self._cost_factor)
+            both, ff = self._finite(X[:, :d], cov)
         else:
-            both = self._per_row_are(cov)
-        return both, (np.zeros((len(X), d)) if self.feedforward else None)
+            if self._closed_form:  # one row or many: the same kernel
+                both = covariance_gains(
+                    cov, self._gain, self._velocity, self._cost_factor
+                )
+            else:
+                both = self._per_row_are(cov)
+            ff = np.zeros((len(X), d)) if self.feedforward else None
+        return both, ff
 
     @staticmethod
-    def _checked_covariances(cov: np.ndarray) -> np.ndarray:
+    def _check_near_symmetric(cov: np.ndarray) -> None:
         """Refuse covariance blocks that are not symmetric (naming the row).
 
         ``|C - C^T|_F <= 1e-8 |C|_F`` is accepted; the eigensolvers then read the
-        lower triangle. Blocks equal to their transpose bit for bit (as a
-        mixture's transform writes them) need no tolerance test.
+        lower triangle. Called for blocks that differ from their transpose.
         """
-        if cov.tobytes() == cov.swapaxes(1, 2).tobytes():
-            return cov
         # Relative to each block's magnitude, computed on blocks scaled to it
         # (squares of 1e-200 or 1e200 would under- or overflow).
         peak = np.abs(cov).max(axis=(1, 2), keepdims=True)
@@ -314,7 +319,6 @@ class LQRImpedance(DocLinkMixin, FastTransformMixin, BaseEstimator):
             raise ValueError(
                 f"X row {int(np.argmax(bad))}: the covariance block is not symmetric."
             )
-        return cov
 
     def _precisions(self, cov: np.ndarray) -> np.ndarray:
         """``Q_t = state_cost * Sigma_t^{-1}`` from the eigenpairs (no inverse).
