@@ -147,7 +147,7 @@ def bench_online(rows, repeat, before):
             old = before.LQRImpedance(control_cost=R).fit(d_rows)
             fns[f"before gains D={d}"] = lambda e=old, r=row: e.gains(r)
             fns[f"before transform D={d}"] = lambda e=old, r=row: e.transform(r)
-    times = interleaved(fns, repeat=repeat, number=2000)
+    times = interleaved(fns, repeat=repeat, number=500)
     anchor = median(times["anchor"])
     print(f"2. online: one float64 row [mean, vec(cov)], D = 1, 2, 3 (D={D}: the goal)")
     for name in times:
