@@ -101,6 +101,28 @@ def test_issue_reproductions_decimal_scales(d, scale):
 
 
 @pytest.mark.parametrize("d", [1, 2, 3])
+@pytest.mark.parametrize("qv", [0.0, 0.3])
+def test_batch_mixing_ordinary_and_extreme_rows(d, qv):
+    """One batch whose rows need no scaling and rows that do (subnormal, 1e-301,
+    1e301): each row follows the scaling law and equals its one-row lane."""
+    rng = np.random.default_rng(200 + d)
+    base = _spd(rng, d, 5)
+    exponents = [0, -1040, 0, -1000, 1000]
+    cov = np.stack([np.ldexp(c, e) for c, e in zip(base, exponents, strict=True)])
+    exact = np.stack([np.ldexp(c, -e) for c, e in zip(cov, exponents, strict=True)])
+    est = LQRImpedance(control_cost=0.02, state_cost=1.5, velocity_cost=qv)
+    X = _rows(cov)
+    batch = est.fit(X).gains(X)
+    for i, e in enumerate(exponents):
+        kp_ref, kv_ref = _law_gains(exact[i], e, 0.02, 1.5, qv)
+        _close(batch.stiffness[i], kp_ref, 1e-10)
+        _close(batch.damping[i], kv_ref, 1e-10)
+        one = est.gains(X[i : i + 1])
+        _close(one.stiffness[0], batch.stiffness[i], 1e-13)
+        _close(one.damping[0], batch.damping[i], 1e-13)
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
 def test_subnormal_covariance(d):
     """Family 5: ``1e-310 I`` gives the finite ``1e155`` in both lanes."""
     var = 1e-310

@@ -290,18 +290,18 @@ def _scaled_gain(gain: float, k):
 def _normalized(cov: np.ndarray):
     """``(cov / 4^k, k)`` per matrix (the scaling law; exact in binary).
 
-    Refuses a matrix whose largest diagonal entry is not positive; ``k`` has
-    shape (N, 1). (One matrix is normalized by :func:`_row_spectrum` or
-    :func:`_planar_row`, on Python floats.)
+    Refuses a matrix whose largest diagonal entry is not positive. ``k`` has
+    shape (N, 1), or is the int 0 when no matrix needs scaling (the common
+    case: the gain then stays a Python float). One matrix is normalized by
+    :func:`_row_spectrum` or :func:`_planar_row`, on Python floats.
     """
-    n = len(cov)
     peak = cov.diagonal(axis1=1, axis2=2).max(axis=1)
+    if _UNSCALED[0] <= peak.min() and peak.max() <= _UNSCALED[1]:
+        return cov, 0
     bad = ~(peak > 0.0)
     if bad.any():
         raise _not_spd(int(np.argmax(bad)))
     inside = (peak >= _UNSCALED[0]) & (peak <= _UNSCALED[1])
-    if inside.all():
-        return cov, np.zeros((n, 1), dtype=int)
     k = np.where(inside, 0, power_of_four(peak))[:, None]
     return np.ldexp(cov, -2 * k[:, :, None]), k
 
@@ -360,7 +360,7 @@ def spd_eigh(cov: np.ndarray, cost_factor: np.ndarray | None = None):
         Ascending, ``lambda_min > D eps lambda_max`` (positive definite to
         working precision).
     eigvec : ndarray of shape (N, D, D), or (D, D) when N = 1
-    k : ndarray of shape (N, 1), or int when N = 1
+    k : ndarray of shape (N, 1), or int (N = 1, or no matrix scaled)
         ``Sigma_t = 4^k_t (...)``.
 
     Raises
@@ -481,7 +481,7 @@ def _planar_batch(cov: np.ndarray, gain: float, velocity_cost: float) -> np.ndar
     """``covariance_gains`` for a stack, ``D = 2``, scalar ``R``: arrays."""
     cov, k = _normalized(cov)
     a, b, c = cov[:, 0, 0], cov[:, 1, 0], cov[:, 1, 1]
-    scaled = _scaled_gain(gain, k[:, 0])
+    scaled = _scaled_gain(gain, k if isinstance(k, int) else k[:, 0])
     # Arrays may overflow where the gains do (checked).
     with np.errstate(over="ignore", invalid="ignore"):
         lam_max, unit_min = planar_spectrum(a, b, c, np)
