@@ -14,7 +14,8 @@ with the current one, printing current/previous for every figure:
 1. Infinite-horizon gains for N=1,000 GMR rows, D=3 (``LQRImpedance.gains``,
    closed form eq. 5.2.10, batched) against a loop of
    ``scipy.linalg.solve_continuous_are`` on ``Q = diag(Sigma_t^{-1}, 0)``,
-   ``R = r I``. Goal: >= 200x, same gains to 1e-8 (relative).
+   ``R = r I``. Goal: >= 200x, same gains to 1e-8 (relative). With
+   ``--before``: the batch for D = 1, 2, 3 against the previous version.
 2. Online: the gains of one row (a (1, D + D**2) float64 ndarray) for D = 1,
    2 (the planar closed form) and 3, ``gains`` and ``transform``, as a ratio
    to an anchor timed in the same run: scikit-learn's
@@ -104,9 +105,6 @@ def bench_infinite(rows, repeat, before):
         "ours (batch)": lambda: est.gains(rows),
         "scipy loop": lambda: scipy_gains(rows),
     }
-    if before is not None:
-        old = before.LQRImpedance(control_cost=R).fit(rows)
-        fns["before (batch)"] = lambda: old.gains(rows)
     times = interleaved(fns, repeat=repeat)
     kp, kv, _ = est.gains(rows)
     kp_ref, kv_ref = scipy_gains(rows)
@@ -120,7 +118,22 @@ def bench_infinite(rows, repeat, before):
         f"diff {diff:.1e} (goal <= 1e-8)"
     )
     if before is not None:
-        print(f"   ours/before {versus(times, 'ours (batch)', 'before (batch)')}")
+        # The batch against the previous version for D = 1, 2 (planar), 3,
+        # timed apart from the slow scipy loop (20 calls per repeat).
+        fns = {}
+        for d in (1, 2, 3):
+            d_rows = rows if d == D else gmr_rows(N, d, np.random.default_rng(0))
+            new = LQRImpedance(control_cost=R).fit(d_rows)
+            old = before.LQRImpedance(control_cost=R).fit(d_rows)
+            fns[f"ours D={d}"] = lambda e=new, r=d_rows: e.gains(r)
+            fns[f"before D={d}"] = lambda e=old, r=d_rows: e.gains(r)
+        batch = interleaved(fns, repeat=repeat, number=20)
+        for d in (1, 2, 3):
+            print(
+                f"   batch D={d}: ours {spread(batch[f'ours D={d}'])}, before "
+                f"{spread(batch[f'before D={d}'])}, ours/before "
+                f"{versus(batch, f'ours D={d}', f'before D={d}')}"
+            )
     return median(times["ours (batch)"])
 
 
