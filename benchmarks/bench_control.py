@@ -160,7 +160,9 @@ def bench_online(rows, repeat, before):
             old = before.LQRImpedance(control_cost=R).fit(d_rows)
             fns[f"before gains D={d}"] = lambda e=old, r=row: e.gains(r)
             fns[f"before transform D={d}"] = lambda e=old, r=row: e.transform(r)
-    times = interleaved(fns, repeat=repeat, number=500)
+    # Many short samples (100 calls each): a burst of load hits few of them,
+    # and both versions alike.
+    times = interleaved(fns, repeat=5 * repeat, number=100)
     anchor = median(times["anchor"])
     print(f"2. online: one float64 row [mean, vec(cov)], D = 1, 2, 3 (D={D}: the goal)")
     for name in times:
