@@ -263,14 +263,17 @@ def _not_spd(row: int) -> ValueError:
 # squares of their entries stay normal (2^-800 to 2^800), so LAPACK and the
 # closed forms are accurate to rounding as they are, and scaling by a power of
 # two would change no bit of the gains. Outside it they are normalized.
-_UNSCALED = (2.0**-400, 2.0**400)
+_LOW, _HIGH = 2.0**-400, 2.0**400
 
 
-def _exponent(peak: float, row: int = 0) -> int:
-    """``k`` to normalize one matrix by (0 inside ``_UNSCALED``); peak must be > 0."""
+def _exponent(peak: float) -> int:
+    """``k`` to normalize one matrix by (0 inside ``[_LOW, _HIGH]``).
+
+    ``peak`` is its largest diagonal entry; not positive: not SPD (row 0).
+    """
     if not peak > 0.0:
-        raise _not_spd(row)
-    if _UNSCALED[0] <= peak <= _UNSCALED[1]:
+        raise _not_spd(0)
+    if _LOW <= peak <= _HIGH:
         return 0
     return power_of_four(peak, math)
 
@@ -296,12 +299,12 @@ def _normalized(cov: np.ndarray):
     :func:`_row_spectrum` or :func:`_planar_row`, on Python floats.
     """
     peak = cov.diagonal(axis1=1, axis2=2).max(axis=1)
-    if _UNSCALED[0] <= peak.min() and peak.max() <= _UNSCALED[1]:
+    if _LOW <= peak.min() and peak.max() <= _HIGH:
         return cov, 0
     bad = ~(peak > 0.0)
     if bad.any():
         raise _not_spd(int(np.argmax(bad)))
-    inside = (peak >= _UNSCALED[0]) & (peak <= _UNSCALED[1])
+    inside = (peak >= _LOW) & (peak <= _HIGH)
     k = np.where(inside, 0, power_of_four(peak))[:, None]
     return np.ldexp(cov, -2 * k[:, :, None]), k
 
@@ -318,10 +321,10 @@ def _row_spectrum(mat: np.ndarray, cost_factor: np.ndarray | None):
 
     ``numpy.linalg.eigh`` costs more in argument handling than in arithmetic
     for a 3 x 3 matrix, so LAPACK's ``dsyev`` is called directly. Inside
-    ``_UNSCALED`` normalizing changes no bit, so the matrix is solved as it is
-    and normalized only when its largest eigenvalue falls outside. The checks
-    run on the eigenvalues as Python floats (a list): cheaper than indexing
-    the array for each.
+    ``[_LOW, _HIGH]`` normalizing changes no bit, so the matrix is solved as
+    it is and normalized only when its largest eigenvalue falls outside. The
+    checks run on the eigenvalues as Python floats (a list): cheaper than
+    indexing the array for each.
 
     Returns
     -------
@@ -334,7 +337,7 @@ def _row_spectrum(mat: np.ndarray, cost_factor: np.ndarray | None):
     eigval, eigvec, info = _row_eigh(mat, cost_factor)
     lams = eigval.tolist()
     k = 0
-    if not (info == 0 and _UNSCALED[0] <= lams[-1] <= _UNSCALED[1]):
+    if not (info == 0 and _LOW <= lams[-1] <= _HIGH):
         k = _exponent(max(mat.diagonal().tolist()))
         if k:
             eigval, eigvec, info = _row_eigh(np.ldexp(mat, -2 * k), cost_factor)
@@ -432,12 +435,13 @@ def covariance_gains(
     >>> float(kp[0, 0, 0]), float(kv[0, 0, 0])
     (2.0, 2.0)
     """
-    if cov.shape[-1] == 2 and cost_factor is None:
-        if len(cov) == 1:
+    n, d, _ = cov.shape
+    if d == 2 and cost_factor is None:
+        if n == 1:
             return _planar_row(cov, gain, velocity_cost)
         return _planar_batch(cov, gain, velocity_cost)
     factor, similarity = (None, None) if cost_factor is None else cost_factor
-    if len(cov) > 1:
+    if n > 1:
         eigval, eigvec, k = spd_eigh(cov, factor)
     else:  # one row: the checks and the eigenvalue map on Python floats
         eigval, lams, eigvec, k = _row_spectrum(cov[0], factor)
@@ -455,14 +459,14 @@ def covariance_gains(
     with np.errstate(over="ignore", invalid="ignore"):  # checked below
         roots = np.array(stiffness_roots(eigval, scaled, velocity_cost))
         both = gains_from_eig(eigvec, roots[..., None, :], similarity)
-    return _check_finite(both if len(cov) > 1 else both[:, None])
+    return _check_finite(both if n > 1 else both[:, None])
 
 
 def _planar_row(cov: np.ndarray, gain: float, velocity_cost: float) -> np.ndarray:
     """``covariance_gains`` for one row, ``D = 2``, scalar ``R``: Python floats."""
     [[[a, _], [b, c]]] = cov.tolist()  # the lower triangle, as dsyev reads
-    peak = max(a, c)
-    if not _UNSCALED[0] <= peak <= _UNSCALED[1]:  # also when peak <= 0
+    peak = a if a > c else c
+    if not _LOW <= peak <= _HIGH:  # also when peak <= 0
         k = _exponent(peak)
         a, b, c = math.ldexp(a, -2 * k), math.ldexp(b, -2 * k), math.ldexp(c, -2 * k)
         gain = _scaled_gain(gain, k)
