@@ -362,7 +362,9 @@ class LQRImpedance(DocLinkMixin, FastTransformMixin, BaseEstimator):
             both[0, t], both[1, t] = k[:, :d], k[:, d:]
         return both
 
-    def _finite(self, mean: np.ndarray, cov: np.ndarray):
+    def _finite(
+        self, mean: np.ndarray, cov: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """Backward recursion over the rows taken as consecutive time steps.
 
         The double integrator is invariant to a constant shift of the position
