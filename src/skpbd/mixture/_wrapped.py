@@ -209,9 +209,9 @@ n_outputs_
         # Images around each cluster's circular mean, so a cluster that straddles
         # the wrap is not averaged to the middle of the period.
         nk = resp.sum(axis=0) + TINY_COUNT
-        weights = (resp / nk).T  # (K, N), columns sum to one
-        values = np.broadcast_to(data, (resp.shape[1],) + data.shape)
-        ref = circular_mean(values, weights, self.period_, axis=1)
+        weights = resp / nk  # (N, K), columns sum to one
+        values = np.broadcast_to(data[:, :, None], data.shape + (resp.shape[1],))
+        ref = circular_mean(values, weights, self.period_).T
         zero = np.zeros((1, data.shape[1]))
         self._update(data, resp[:, None, :], ref, zero)
 
@@ -320,6 +320,9 @@ n_outputs_
             self._wrapped_terms_ = self._wrapped_gmr_terms(
                 np.arange(n_in), np.arange(n_in, self._n_joint)
             )
+            # The per-component regressions of the images, the plain GMR terms
+            # of the same split (predict's fitted check looks for them).
+            self._gmr_terms_ = self._wrapped_terms_.gmr
 
     def _wrapped_gmr_terms(self, in_idx, out_idx) -> WrappedGMRTerms:
         return gmr_terms(

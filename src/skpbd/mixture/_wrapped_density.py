@@ -156,35 +156,44 @@ def wrap(values: np.ndarray, period: np.ndarray) -> np.ndarray:
     return out
 
 
-def wrap_signed(diff: np.ndarray, period: np.ndarray) -> np.ndarray:
+def wrap_signed(
+    diff: np.ndarray, period: np.ndarray, inv_period: np.ndarray | None = None
+) -> np.ndarray:
     """Map the periodic columns of a difference into ``[-r/2, r/2]``.
 
     Parameters
     ----------
     diff : ndarray of shape (..., D)
     period : ndarray of shape (D,)
+    inv_period : ndarray of shape (D,), optional
+        :func:`inverse_period` of ``period``, when the caller keeps it.
 
     Returns
     -------
     ndarray of shape (..., D)
         The nearest-image difference; non-periodic columns are unchanged.
     """
-    if not (period > 0).any():
+    if inv_period is None:
+        inv_period = inverse_period(period)
+    if not inv_period.any():
         return diff
     # Whole-array arithmetic (no column gather): the inverse period is 0 on
     # non-periodic columns, which then lose exactly 0 * 0.
-    return diff - period * np.rint(diff * _inverse(period))
+    return diff - period * np.rint(diff * inv_period)
 
 
-def _inverse(period: np.ndarray) -> np.ndarray:
-    """``1 / r`` on periodic columns, 0 elsewhere."""
+def inverse_period(period: np.ndarray) -> np.ndarray:
+    """``1 / r`` on periodic columns, 0 elsewhere, shape (D,)."""
     return np.divide(1.0, period, out=np.zeros_like(period), where=period > 0)
 
 
 def circular_mean(
-    values: np.ndarray, weights: np.ndarray, period: np.ndarray, axis: int
+    values: np.ndarray,
+    weights: np.ndarray,
+    period: np.ndarray,
+    periodic: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Weighted mean that respects the wrap on periodic columns.
+    """Weighted means over the first axis that respect the wrap on periodic columns.
 
     Periodic columns: the direction of the weighted resultant vector,
     ``atan2(sum w sin theta, sum w cos theta)`` with ``theta = 2 pi x / r``, refined
@@ -192,39 +201,56 @@ def circular_mean(
     deviations of the values average to zero in the local chart, as the moment
     matching of GMR needs). Other columns: the weighted arithmetic mean.
 
+    The layout is the GMR kernel's (averaged axis first, the B means last), so
+    that every sum adds contiguous rows.
+
     Parameters
     ----------
-    values : ndarray of shape (..., D)
-    weights : ndarray broadcastable to ``values[..., 0]``
-        Non-negative, summing to one along ``axis``.
+    values : ndarray of shape (M, D, B)
+        ``M`` values of each of ``B`` means.
+    weights : ndarray of shape (M, B)
+        Non-negative, each column summing to one.
     period : ndarray of shape (D,)
-    axis : int
-        Axis of ``values`` (not counting the last) averaged over.
+    periodic : ndarray of int, optional
+        ``np.flatnonzero(period > 0)``, when the caller keeps it.
 
     Returns
     -------
-    ndarray
-        ``values`` without ``axis``; periodic columns in ``[0, r)``.
+    ndarray of shape (D, B)
+        Periodic columns in ``[0, r)``.
     """
-    w = weights[..., None]
-    mean = (w * values).sum(axis=axis)
-    periodic = period > 0
-    if not periodic.any():
+    if periodic is None:
+        periodic = np.flatnonzero(period > 0)
+    w = weights[:, None, :]
+    mean = (w * values).sum(axis=0)
+    if not len(periodic):
         return mean
-    r = period[periodic]
-    theta = (2.0 * np.pi / r) * values[..., periodic]
-    sin = (w * np.sin(theta)).sum(axis=axis)
-    cos = (w * np.cos(theta)).sum(axis=axis)
+    r = period[periodic][:, None]
+    picked = values[:, periodic]
+    theta = (2.0 * np.pi / r) * picked
+    sin = (w * np.sin(theta)).sum(axis=0)
+    cos = (w * np.cos(theta)).sum(axis=0)
     ref = np.arctan2(sin, cos) * (r / (2.0 * np.pi))
-    dev = values[..., periodic] - np.expand_dims(ref, axis)
-    dev = dev - r * np.round(dev / r)
-    mean[..., periodic] = ref + (w * dev).sum(axis=axis)
-    return wrap(mean, period)
+    dev = picked - ref
+    dev -= r * np.rint(dev / r)
+    circ = np.mod(ref + (w * dev).sum(axis=0), r)
+    # np.mod rounds tiny negative numbers up to exactly r (as in wrap).
+    circ -= r * (circ >= r)
+    mean[periodic] = circ
+    return mean
 
 
-def nearest_images(data: np.ndarray, ref: np.ndarray, period: np.ndarray) -> np.ndarray:
-    """Nearest-image differences ``wrap(xi_n - ref_k)``, shape (K, N, D)."""
-    return wrap_signed(data[None, :, :] - ref[:, None, :], period)
+def nearest_images(
+    data: np.ndarray,
+    ref: np.ndarray,
+    period: np.ndarray,
+    inv_period: np.ndarray | None = None,
+) -> np.ndarray:
+    """Nearest-image differences ``wrap(xi_n - ref_k)``, shape (K, N, D).
+
+    ``inv_period`` is :func:`inverse_period` of ``period`` when the caller keeps it.
+    """
+    return wrap_signed(data[None, :, :] - ref[:, None, :], period, inv_period)
 
 
 def lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -246,6 +272,8 @@ def lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     -------
     ndarray of shape (K, N, M)
     """
+    if b.shape[1] == 1:  # the lattice [0] (no periodic column here): |a|^2
+        return np.einsum("knd,knd->kn", a, a)[:, :, None]
     maha = a @ np.swapaxes(b, -1, -2)  # (K, N, M)
     maha *= -2.0
     maha += np.einsum("knd,knd->kn", a, a)[:, :, None]

@@ -17,6 +17,7 @@ import numpy as np
 from .. import _gmr
 from ._wrapped_density import (
     circular_mean,
+    inverse_period,
     lattice,
     lattice_maha,
     nearest_images,
@@ -35,24 +36,35 @@ class WrappedGMRTerms(NamedTuple):
         ``mu_i^O``.
     period_in : ndarray of shape (D_in,)
     period_out : ndarray of shape (D_out,)
+    inv_period_in, inv_period_out : ndarray of shape (D_in,), (D_out,)
+        ``1 / r`` on periodic columns, 0 elsewhere (:func:`inverse_period`).
+    periodic_out : ndarray of int
+        Indices of the periodic outputs.
     offsets_in : ndarray of shape (M_in, D_in)
         The lattice restricted to the input columns.
     log_const : ndarray of shape (K,)
         ``log pi_i - log|Sigma_i^I| / 2 - D_in log(2 pi) / 2``.
     whitened_offsets : ndarray of shape (K, M_in, D_in)
         ``(L_i^I)^{-1} v_m``.
-    slope_offsets : ndarray of shape (K, M_in, D_out)
-        ``A_i v_m``.
+    image_offsets : ndarray of shape (K, M_in, D_out, 1)
+        ``mu_i^O - A_i v_m``: the image means are ``A_i d + image_offsets``
+        (eq. 3.2.1), in the kernel's queries-last layout.
+    whiten_t : ndarray of shape (K, D_in, D_in)
+        ``(L_i^I)^{-T}``, so that ``d @ whiten_t`` whitens row deviations.
     """
 
     gmr: _gmr.GMRTerms
     mean_out: np.ndarray
     period_in: np.ndarray
     period_out: np.ndarray
+    inv_period_in: np.ndarray
+    inv_period_out: np.ndarray
+    periodic_out: np.ndarray
     offsets_in: np.ndarray
     log_const: np.ndarray
     whitened_offsets: np.ndarray
-    slope_offsets: np.ndarray
+    image_offsets: np.ndarray
+    whiten_t: np.ndarray
 
 
 def gmr_terms(
@@ -88,10 +100,16 @@ def gmr_terms(
         mean_out=np.ascontiguousarray(means[:, out_idx]),
         period_in=period[in_idx],
         period_out=period[out_idx],
+        inv_period_in=inverse_period(period[in_idx]),
+        inv_period_out=inverse_period(period[out_idx]),
+        periodic_out=np.flatnonzero(period[out_idx] > 0),
         offsets_in=offsets,
         log_const=g.log_const,
         whitened_offsets=offsets @ np.swapaxes(g.inv_chol_in, -1, -2),
-        slope_offsets=offsets @ np.swapaxes(g.slope, -1, -2),
+        image_offsets=(
+            means[:, None, out_idx] - offsets @ np.swapaxes(g.slope, -1, -2)
+        )[..., None],
+        whiten_t=np.ascontiguousarray(np.swapaxes(g.inv_chol_in, -1, -2)),
     )
 
 
@@ -119,9 +137,9 @@ def _input_log_weights(
     g = terms.gmr
     k = g.mean_in.shape[0]
     n, m = x_in.shape[0], terms.offsets_in.shape[0]
-    diff = nearest_images(x_in, g.mean_in, terms.period_in)
+    diff = nearest_images(x_in, g.mean_in, terms.period_in, terms.inv_period_in)
     with np.errstate(over="ignore", invalid="ignore"):  # refused just below
-        a = diff @ np.swapaxes(g.inv_chol_in, -1, -2)
+        a = diff @ terms.whiten_t
         maha = lattice_maha(a, terms.whitened_offsets)  # (K, N, M)
         log_p = terms.log_const[:, None, None] - 0.5 * maha
     log_p = np.swapaxes(log_p, 1, 2).reshape(k * m, n)
@@ -137,6 +155,20 @@ def _input_log_weights(
 def gmr_log_marginal(terms: WrappedGMRTerms, x_in: np.ndarray) -> np.ndarray:
     """``log P(xi^I)`` under the wrapped input marginal, shape (N,)."""
     return _input_log_weights(terms, x_in)[1]
+
+
+def _images(terms: WrappedGMRTerms, x_in: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weights (K * M_in, N) and means (K * M_in, D_out, N) of eq. 3.2.1.
+
+    The GMR kernel's layout (components first, queries last); means in the
+    unwrapped chart of each component.
+    """
+    h, _, diff = _input_log_weights(terms, x_in)
+    k, n, _ = diff.shape
+    # eq. 3.2.1: mu_i^O + A_i (d_ni - v_m), d the nearest-image input deviation.
+    base = terms.gmr.slope @ np.swapaxes(diff, 1, 2)  # (K, D_out, N)
+    means = base[:, None] + terms.image_offsets  # (K, M, D_out, N)
+    return h, means.reshape(h.shape[0], -1, n)
 
 
 def gmr_conditional(
@@ -163,14 +195,8 @@ def gmr_conditional(
         In the unwrapped chart of each component: periodic outputs are not
         reduced to one period.
     """
-    h, _, diff = _input_log_weights(terms, x_in)
-    n = x_in.shape[0]
-    # eq. 3.2.1: mu_i^O + A_i (d_ni - v_m), d the nearest-image input deviation.
-    slope_t = np.swapaxes(terms.gmr.slope, -1, -2)
-    means = (diff @ slope_t)[:, :, None, :] - terms.slope_offsets[:, None]
-    means += terms.mean_out[:, None, None, :]
-    means = np.moveaxis(means, 1, 0).reshape(n, h.shape[0], -1)
-    return np.ascontiguousarray(h.T), means
+    h, means = _images(terms, x_in)
+    return np.ascontiguousarray(h.T), np.ascontiguousarray(np.moveaxis(means, -1, 0))
 
 
 def gmr_moments(
@@ -202,13 +228,15 @@ def gmr_moments(
     mean : ndarray of shape (N, D_out)
     cov : ndarray of shape (N, D_out, D_out) or None
     """
-    h, mu = gmr_conditional(terms, x_in)
-    mean = circular_mean(mu, h, terms.period_out, axis=1)
+    h, mu = _images(terms, x_in)  # (K M, N), (K M, D_out, N)
+    mean = circular_mean(mu, h, terms.period_out, terms.periodic_out)  # (D_out, N)
     if not return_cov:
-        return mean, None
-    n, km, d_out = mu.shape
-    k = terms.gmr.cond_cov.shape[0]
-    h_k = h.reshape(n, k, km // k).sum(axis=2)  # each component's images share S_i
-    within = terms.gmr.cond_cov.reshape(k, d_out * d_out).T @ h_k.T
-    dev = wrap_signed(mu - mean[:, None, :], terms.period_out)
-    return mean, _gmr.total_covariance(h.T, dev.transpose(1, 2, 0), within)
+        return np.ascontiguousarray(mean.T), None
+    k, d_out = terms.mean_out.shape
+    n = mean.shape[1]
+    h_k = h.reshape(k, -1, n).sum(axis=1)  # each component's images share S_i
+    within = terms.gmr.cond_cov.reshape(k, d_out * d_out).T @ h_k
+    dev = wrap_signed(
+        mu - mean, terms.period_out[:, None], terms.inv_period_out[:, None]
+    )
+    return np.ascontiguousarray(mean.T), _gmr.total_covariance(h, dev, within)
