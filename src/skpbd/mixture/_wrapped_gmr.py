@@ -40,6 +40,9 @@ class WrappedGMRTerms(NamedTuple):
         ``1 / r`` on periodic columns, 0 elsewhere (:func:`inverse_period`).
     periodic_out : ndarray of int
         Indices of the periodic outputs.
+    out_columns : tuple of two ndarrays of shape (D_out, 1)
+        ``period_out`` and ``inv_period_out`` as columns, for deviations in
+        the kernel's (..., D_out, N) layout.
     offsets_in : ndarray of shape (M_in, D_in)
         The lattice restricted to the input columns.
     log_const : ndarray of shape (K,)
@@ -60,6 +63,7 @@ class WrappedGMRTerms(NamedTuple):
     inv_period_in: np.ndarray
     inv_period_out: np.ndarray
     periodic_out: np.ndarray
+    out_columns: tuple[np.ndarray, np.ndarray]
     offsets_in: np.ndarray
     log_const: np.ndarray
     whitened_offsets: np.ndarray
@@ -103,6 +107,10 @@ def gmr_terms(
         inv_period_in=inverse_period(period[in_idx]),
         inv_period_out=inverse_period(period[out_idx]),
         periodic_out=np.flatnonzero(period[out_idx] > 0),
+        out_columns=(
+            period[out_idx][:, None],
+            inverse_period(period[out_idx])[:, None],
+        ),
         offsets_in=offsets,
         log_const=g.log_const,
         whitened_offsets=offsets @ np.swapaxes(g.inv_chol_in, -1, -2),
@@ -234,9 +242,8 @@ def gmr_moments(
         return np.ascontiguousarray(mean.T), None
     k, d_out = terms.mean_out.shape
     n = mean.shape[1]
-    h_k = h.reshape(k, -1, n).sum(axis=1)  # each component's images share S_i
+    # Each component's images share its Schur complement S_i.
+    h_k = h if h.shape[0] == k else h.reshape(k, -1, n).sum(axis=1)
     within = terms.gmr.cond_cov.reshape(k, d_out * d_out).T @ h_k
-    dev = wrap_signed(
-        mu - mean, terms.period_out[:, None], terms.inv_period_out[:, None]
-    )
+    dev = wrap_signed(mu - mean, *terms.out_columns)
     return np.ascontiguousarray(mean.T), _gmr.total_covariance(h, dev, within)
