@@ -273,7 +273,7 @@ def lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ndarray of shape (K, N, M)
     """
     if b.shape[1] == 1:  # the lattice [0] (no periodic column here): |a|^2
-        return np.einsum("knd,knd->kn", a, a)[:, :, None]
+        return (a * a).sum(axis=2)[:, :, None]
     maha = a @ np.swapaxes(b, -1, -2)  # (K, N, M)
     maha *= -2.0
     maha += np.einsum("knd,knd->kn", a, a)[:, :, None]

@@ -20,7 +20,6 @@ from ._wrapped_density import (
     inverse_period,
     lattice,
     lattice_maha,
-    nearest_images,
     wrap_signed,
 )
 
@@ -38,6 +37,8 @@ class WrappedGMRTerms(NamedTuple):
     period_out : ndarray of shape (D_out,)
     inv_period_in, inv_period_out : ndarray of shape (D_in,), (D_out,)
         ``1 / r`` on periodic columns, 0 elsewhere (:func:`inverse_period`).
+    periodic_in : bool
+        Whether any input is periodic (else the input lattice is ``[0]``).
     periodic_out : ndarray of int
         Indices of the periodic outputs.
     out_columns : tuple of two ndarrays of shape (D_out, 1)
@@ -62,6 +63,7 @@ class WrappedGMRTerms(NamedTuple):
     period_out: np.ndarray
     inv_period_in: np.ndarray
     inv_period_out: np.ndarray
+    periodic_in: bool
     periodic_out: np.ndarray
     out_columns: tuple[np.ndarray, np.ndarray]
     offsets_in: np.ndarray
@@ -106,6 +108,7 @@ def gmr_terms(
         period_out=period[out_idx],
         inv_period_in=inverse_period(period[in_idx]),
         inv_period_out=inverse_period(period[out_idx]),
+        periodic_in=bool((period[in_idx] > 0).any()),
         periodic_out=np.flatnonzero(period[out_idx] > 0),
         out_columns=(
             period[out_idx][:, None],
@@ -145,7 +148,9 @@ def _input_log_weights(
     g = terms.gmr
     k = g.mean_in.shape[0]
     n, m = x_in.shape[0], terms.offsets_in.shape[0]
-    diff = nearest_images(x_in, g.mean_in, terms.period_in, terms.inv_period_in)
+    diff = x_in[None, :, :] - g.mean_in[:, None, :]
+    if terms.periodic_in:  # nearest images
+        diff = wrap_signed(diff, terms.period_in, terms.inv_period_in)
     with np.errstate(over="ignore", invalid="ignore"):  # refused just below
         a = diff @ terms.whiten_t
         maha = lattice_maha(a, terms.whitened_offsets)  # (K, N, M)
