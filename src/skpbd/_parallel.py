@@ -4,41 +4,88 @@ numpy's ufuncs and BLAS calls release the GIL, so blocks of samples processed by
 a pool of threads run on every core. Two rules keep it safe and reproducible:
 
 * one block per task and one task per thread, with BLAS limited to one thread
-  meanwhile (``threadpoolctl``), so the pool does not oversubscribe the cores with
-  BLAS's own threads;
+  meanwhile, so the pool does not oversubscribe the cores with BLAS's own
+  threads;
 * the blocks are the same whatever the number of threads, and each block's result
   is written to its own slice of the output. Results then agree for any thread
   count up to the rounding of BLAS itself, whose kernels may order a product's
   sums differently with one thread than with several (a few ulps, measured).
+
+The pools are kept between calls: starting one took ~0.3 ms, more than the
+E-step of a few thousand samples (measured).
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
+from contextlib import contextmanager
 from functools import cache
 
 from ._validation import check_int
 
 __all__ = ["map_blocks", "n_threads", "runs_serially"]
 
-# Below this many blocks a pool costs more (~0.1 ms to start, ~0.6 ms to limit
-# BLAS) than it can save.
+# Below this many blocks a pool costs more (~0.1 ms to hand the tasks over and
+# wake the threads) than it can save.
 MIN_PARALLEL_BLOCKS = 4
 
 
 @cache
-def _controller():
+def _blas_libraries():
+    """threadpoolctl's controllers of the BLAS libraries numpy loaded.
+
+    Selected once (the selection scans the loaded libraries); each controller's
+    ``num_threads`` reads the library's current limit, so user limits set later
+    (``threadpool_limits``) are seen.
+    """
     from threadpoolctl import ThreadpoolController
 
-    return ThreadpoolController()
+    return tuple(ThreadpoolController().select(user_api="blas").lib_controllers)
 
 
 def _blas_threads() -> int:
     """Threads the BLAS library may use now (its own limit, or threadpoolctl's)."""
-    libs = _controller().select(user_api="blas").lib_controllers
-    return max([lib.num_threads for lib in libs] or [1])
+    return max([lib.num_threads for lib in _blas_libraries()] or [1])
+
+
+@contextmanager
+def _single_threaded_blas():
+    """BLAS limited to one thread inside the block, restored after it."""
+    libs = _blas_libraries()
+    before = [lib.num_threads for lib in libs]
+    for lib, threads in zip(libs, before, strict=True):
+        if threads != 1:
+            lib.set_num_threads(1)
+    try:
+        yield
+    finally:
+        for lib, threads in zip(libs, before, strict=True):
+            if threads != 1:
+                lib.set_num_threads(threads)
+
+
+_pools: dict[int, ThreadPoolExecutor] = {}
+
+
+def _forget_pools() -> None:
+    """A forked child has none of its parent's threads: it starts new pools."""
+    _pools.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pools)
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """A kept pool of ``workers`` threads (the caller is one more)."""
+    pool = _pools.get(workers)
+    if pool is None:
+        pool = _pools[workers] = ThreadPoolExecutor(
+            workers, thread_name_prefix="skpbd-blocks"
+        )
+    return pool
 
 
 def n_threads(n_jobs) -> int:
@@ -98,9 +145,12 @@ def map_blocks(fn: Callable[[slice], None], n: int, step: int, threads: int) -> 
         for cols in chunk:
             fn(cols)
 
-    with (
-        _controller().limit(limits=1, user_api="blas"),
-        ThreadPoolExecutor(threads) as pool,
-    ):
-        # list() re-raises the first exception of a block.
-        list(pool.map(run, runs))
+    with _single_threaded_blas():
+        # The calling thread runs the first run itself: one thread less to wake.
+        futures = [_pool(threads - 1).submit(run, chunk) for chunk in runs[1:]]
+        try:
+            run(runs[0])
+        finally:
+            wait(futures)  # no block may still write when this returns
+        for future in futures:
+            future.result()  # re-raises a block's exception

@@ -292,11 +292,26 @@ class BaseMixture(DocLinkMixin, FastTransformMixin, DensityMixin, BaseEstimator)
         """Threads for the blocked E-step and scoring (``n_jobs``)."""
         return _parallel.n_threads(getattr(self, "n_jobs", 1))
 
+    def _e_step_stats(self, data):
+        """The E-step's mean log-likelihood and the M-step's statistic, or None.
+
+        A model whose E-step can hand the statistic of its responsibilities
+        over block by block (one threaded pass over the data, GMM and TPGMM)
+        returns ``(bound, stats)``; by default None, and :meth:`_em_step` runs
+        ``_e_step`` then ``_m_step``.
+        """
+        return None
+
     def _em_step(self, data) -> float:
         """One EM iteration on in-memory data; the E-step's mean log-likelihood."""
-        log_norm, resp = self._e_step(data)
-        self._m_step(data, resp)
-        return float(log_norm.mean())
+        fused = self._e_step_stats(data)
+        if fused is None:
+            log_norm, resp = self._e_step(data)
+            self._m_step(data, resp)
+            return float(log_norm.mean())
+        bound, stats = fused
+        self._m_step_from_stats(stats)
+        return bound
 
     def _init_matrix(self, Z) -> np.ndarray:
         """The 2-D matrix that the clustering initializations partition."""

@@ -19,10 +19,16 @@ import numpy as np
 
 from .. import _gauss
 from .._numeric import BLOCK_ELEMENTS, exp_normalize_columns
-from .._parallel import map_blocks, runs_serially
-from ._stats import FrameData
+from .._parallel import map_blocks
+from ._stats import FrameData, MomentStats, from_sums, moment_sums
 
-__all__ = ["BlockedLogProb", "e_step", "log_likelihood", "weighted_log_prob"]
+__all__ = [
+    "BlockedLogProb",
+    "e_step",
+    "e_step_stats",
+    "log_likelihood",
+    "weighted_log_prob",
+]
 
 _SQRT_HALF = float(np.sqrt(0.5))
 _TINY = float(np.finfo(float).tiny)
@@ -53,7 +59,7 @@ class BlockedLogProb:
         means: np.ndarray,
         precisions_cholesky: np.ndarray,
     ):
-        p, d, n = data.n_frames, data.dim, data.n_samples
+        p, d = data.n_frames, data.dim
         k = len(weights)
         u = precisions_cholesky.reshape(k, p, d, d)
         centre = means.reshape(k, p, d) - data.shift
@@ -62,20 +68,19 @@ class BlockedLogProb:
         # the rows of one component sum to half its Mahalanobis distance summed
         # over the frames. One (K P Dj, P (Dj + 1)) matrix, zero off the frame
         # blocks: a single GEMM per block of samples (for P = 1, GMM's product).
-        u_t = np.swapaxes(u, -1, -2)
-        offset = -np.einsum("kpd,kpde->kpe", centre, u)  # -U^T (mu - c)
-        if p == 1:
-            u_aug = np.empty((k, d, d + 1))
-            u_aug[..., :d] = u_t[:, 0]
-            u_aug[..., d] = offset[:, 0]
-        else:
-            u_aug = np.zeros((k, p, d, p, d + 1))
-            for j in range(p):  # frames, not samples
-                u_aug[:, j, :, j, :d] = u_t[:, j]
-                u_aug[:, j, :, j, d] = offset[:, j]
+        # Per frame j, rows (e, k): U_kj^T[e] / sqrt(2) in the columns of z_j - c_j
+        # and -(U_kj^T (mu_kj - c_j))[e] / sqrt(2) in the column of ones, so that
+        # the squares of the rows of component k, over every frame and e, sum to
+        # half its Mahalanobis distance summed over the frames. One (Dj K, Dj + 1)
+        # matrix per frame: a batch of P GEMMs per block of samples (for P = 1,
+        # GMM's product), and the sum over frames and e runs over the leading
+        # axis of the product, along contiguous rows.
+        u_aug = np.empty((p, d, k, d + 1))
+        u_aug[..., :d] = np.transpose(u, (1, 3, 0, 2))  # [j, e, k, a] = U_kj[a, e]
+        u_aug[..., d] = -np.einsum("kpa,kpae->pek", centre, u)
         u_aug *= _SQRT_HALF
-        self._u_aug = u_aug.reshape(k * p * d, p * (d + 1))
-        self._z_aug = data.augmented.reshape(p * (d + 1), n)
+        self._u_aug = u_aug.reshape(p, d * k, d + 1)
+        self._z_aug = data.augmented
         log_det_prec = 2.0 * np.log(np.diagonal(u, axis1=-2, axis2=-1)).sum(axis=(1, 2))
         # Zero weights (weights_init may hold them) give -708 instead of -inf: the
         # same responsibilities, as the normalization clips at EXP_FLOOR anyway.
@@ -84,48 +89,63 @@ class BlockedLogProb:
         self._data = data
         self.n_components = k
         self._rows = k * p * d
+        self._shape = (p, d * k)
         self.step = max(256, BLOCK_ELEMENTS // self._rows)
 
     def into(self, cols: slice, out: np.ndarray, scratch: np.ndarray | None) -> None:
         """Write the (K, block) log-probabilities of the samples ``cols`` to ``out``.
 
-        ``scratch`` is a (K P Dj, >= block) work array, or None for a fresh one
+        ``scratch`` is a (P, Dj K, >= block) work array, or None for a fresh one
         (threads each need their own).
         """
-        z_block = self._z_aug[:, cols]
+        z_block = self._z_aug[:, :, cols]
+        width = z_block.shape[2]
         if scratch is not None:
-            scratch = scratch[:, : z_block.shape[1]]
+            scratch = scratch[:, :, :width]
         proj = np.matmul(self._u_aug, z_block, out=scratch)
         np.square(proj, out=proj)
-        np.add.reduce(
-            proj.reshape(self.n_components, -1, z_block.shape[1]), axis=1, out=out
-        )
+        # Sum of the squares over frames and dimensions row after row (not
+        # samples): the order of add.reduce over the leading axis, which runs
+        # slower (measured).
+        rows = proj.reshape(-1, self.n_components, width)
+        if len(rows) == 1:
+            np.copyto(out, rows[0])
+        else:
+            np.add(rows[0], rows[1], out=out)
+            for row in rows[2:]:
+                np.add(out, row, out=out)
         np.subtract(self._const, out, out=out)
 
     def run(self, fn, out: np.ndarray, threads: int) -> None:
         """``into`` every block of ``out`` (K, N), then ``fn(cols, block)``."""
         n = self._data.n_samples
-        shape = (self._rows, min(self.step, n))
-        if runs_serially(n, self.step, threads):
-            shared = self._data.work("projection", shape)
-            buffers = None
-        else:
-            # One projection buffer per thread, kept across its blocks: a fresh
-            # 1 MiB array per block costs page faults on this kind of VM.
-            buffers = threading.local()
+        shape = (*self._shape, min(self.step, n))
 
         def one(cols):
-            if buffers is None:
-                scratch = shared
-            else:
-                scratch = getattr(buffers, "projection", None)
-                if scratch is None:
-                    scratch = buffers.projection = np.empty(shape)
             block = out[:, cols]
-            self.into(cols, block, scratch)
+            self.into(cols, block, _scratch(shape))
             fn(cols, block)
 
         map_blocks(one, n, self.step, threads)
+
+
+_buffers = threading.local()
+
+
+def _scratch(shape: tuple[int, ...]) -> np.ndarray:
+    """A projection buffer of ``shape`` for the calling thread, kept between calls.
+
+    Fresh 1 MiB arrays cost page faults on this kind of VM, at every block and
+    iteration; each thread (the caller and the kept pool's) keeps one buffer of
+    up to ``2 * BLOCK_ELEMENTS``, a larger one is made for the call.
+    """
+    size = int(np.prod(shape))
+    flat = getattr(_buffers, "flat", None)
+    if flat is None or flat.size < size:
+        flat = np.empty(size)
+        if size <= 2 * BLOCK_ELEMENTS:
+            _buffers.flat = flat
+    return flat[:size].reshape(shape)
 
 
 def weighted_log_prob(data: FrameData, *params: np.ndarray, threads: int = 1):
@@ -178,3 +198,52 @@ def e_step(
 
     blocks.run(normalize, resp, threads)
     return log_norm, resp.T
+
+
+def e_step_stats(
+    data: FrameData, *params: np.ndarray, threads: int = 1, diagonal: bool = False
+) -> tuple[float, MomentStats]:
+    """One EM pass over the data: the E-step and the statistic the M-step needs.
+
+    Each block of samples is normalized (eq. 2.0.5) and, while its
+    responsibilities are in cache, multiplied into its sums
+    (:func:`~skpbd.mixture._stats.moment_sums`): the whole iteration runs on
+    ``threads`` cores and reads the data once. The blocks' sums are added in
+    block order, so the result does not depend on ``threads``.
+
+    Parameters
+    ----------
+    data : FrameData
+    *params : ndarray
+        ``(weights, means, precisions_cholesky)`` of :class:`BlockedLogProb`.
+    threads : int, default=1
+    diagonal : bool, default=False
+        Variances only (:func:`~skpbd.mixture._stats.accumulate`).
+
+    Returns
+    -------
+    mean_log_likelihood : float
+        ``mean_n log p(z_n)`` (eq. 2.0.2), the E-step's bound.
+    stats : MomentStats
+        As ``accumulate(data, resp, diagonal)`` of the responsibilities (which
+        are left in ``data``'s work array, as :func:`e_step` leaves them).
+    """
+    features = data.moment_features(diagonal)  # built here, not in the threads
+    blocks = BlockedLogProb(data, *params)
+    k, n, step = blocks.n_components, data.n_samples, blocks.step
+    resp = data.work("responsibilities", (k, n))
+    sums = np.empty((-(-n // step), k, features.shape[0]))
+    counts = np.empty((len(sums), k))
+    log_sums = np.empty(len(sums))
+
+    def normalize(cols, block):
+        i = cols.start // step
+        total, peak = exp_normalize_columns(block)
+        log_sums[i] = np.log(total).sum() + peak.sum()
+        block /= total
+        moment_sums(data, block, cols, diagonal, out=sums[i])
+        block.sum(axis=1, out=counts[i])
+
+    blocks.run(normalize, resp, threads)
+    stats = from_sums(data, sums.sum(axis=0), counts.sum(axis=0), resp, diagonal)
+    return float(log_sums.sum()) / n, stats

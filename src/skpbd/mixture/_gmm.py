@@ -266,10 +266,13 @@ default='kmeans'
                 np.swapaxes(inv_factor, -1, -2) @ inv_factor, factor, p
             )
 
+    def _diagonal_stats(self) -> bool:
+        """Whether the M-step needs the variances only."""
+        return self.covariance_type in ("diag", "spherical")
+
     def _stats_from_resp(self, data, resp) -> _stats.MomentStats:
         """Weighted statistics of the data (eq. 2.0.6-2.0.8), one frame."""
-        diagonal = self.covariance_type in ("diag", "spherical")
-        return _stats.accumulate(data, resp, diagonal=diagonal)
+        return _stats.accumulate(data, resp, diagonal=self._diagonal_stats())
 
     def _m_step_from_stats(self, stats: _stats.MomentStats) -> None:
         """Parameters from statistics, regularized (eq. 2.0.6-2.0.8, 2.1.1-2.1.2)."""
@@ -308,6 +311,21 @@ default='kmeans'
     def _e_step(self, data) -> tuple[np.ndarray, np.ndarray]:
         """Log-normalizer (N,) and responsibilities (N, K) (eq. 2.0.5)."""
         return _estep.e_step(data, *self._components(), threads=self._threads())
+
+    def _e_step_stats(self, data):
+        """E-step and the M-step's statistic in one threaded pass over the data.
+
+        None for data that are not a :class:`~skpbd.mixture._stats.FrameData`
+        (WrappedGMM's wrapped lattice takes the engine's generic steps).
+        """
+        if not isinstance(data, _stats.FrameData):
+            return None
+        return _estep.e_step_stats(
+            data,
+            *self._components(),
+            threads=self._threads(),
+            diagonal=self._diagonal_stats(),
+        )
 
     def _n_parameters(self) -> int:
         k, d = self.n_components, self._n_joint

@@ -10,7 +10,9 @@ the origin and combine without cancellation:
 
 * :func:`accumulate` computes them from data and responsibilities with two
   matrix products (no array of per-sample, per-component matrices; the
-  cancellation fallback runs in cache-sized blocks of samples);
+  cancellation fallback runs in cache-sized blocks of samples): the sums of
+  :func:`moment_sums`, which the blocked E-step also takes block by block,
+  finished by :func:`from_sums`;
 * :func:`add` merges two statistics (two blocks of data, two workers of a
   distributed EM, the running and the new statistic of online EM): the
   statistic of two halves of the data, added, is that of the whole to round-off;
@@ -38,7 +40,9 @@ __all__ = [
     "MomentStats",
     "accumulate",
     "add",
+    "from_sums",
     "m_step",
+    "moment_sums",
     "scale",
 ]
 
@@ -67,7 +71,8 @@ class FrameData:
     Attributes
     ----------
     augmented : ndarray of shape (P, Dj + 1, N)
-        ``[z^(j) - shift_j; 1]`` per frame, C-contiguous.
+        ``[z^(j) - shift_j; 1]`` per frame, C-contiguous (a view of
+        :meth:`moment_features` once those are built).
     centered : ndarray of shape (P, Dj, N)
         ``z^(j) - shift_j``, a view of ``augmented``.
     shift : ndarray of shape (P, Dj)
@@ -99,53 +104,64 @@ class FrameData:
         self.shift = np.empty((p, dj))
         self.shift[:, :q] = mean[:q]
         self.shift[:, q:] = mean[q:].reshape(p, d)
-        self._products: dict[bool, np.ndarray] = {}
+        self._features: dict[bool, np.ndarray] = {}
         self._work: dict[str, np.ndarray] = {}
 
     def work(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
         """A work array of the E-step, kept between EM iterations.
 
-        Re-allocating the (K, N) responsibilities and the projection buffer at
-        every iteration costs page faults that, for a few thousand samples,
-        took longer than the normalization itself (measured).
+        Re-allocating the (K, N) responsibilities at every iteration costs page
+        faults that, for a few thousand samples, took longer than the
+        normalization itself (measured).
         """
         arr = self._work.get(name)
         if arr is None or arr.shape != shape:
             arr = self._work[name] = np.empty(shape)
         return arr
 
-    def products(self, diagonal: bool = False) -> np.ndarray:
-        """Second-moment features of every sample, built on first use and kept.
+    def moment_features(self, diagonal: bool = False) -> np.ndarray:
+        """Every sample's features of the M-step's sums, built on first use and kept.
 
         Parameters
         ----------
         diagonal : bool, default=False
-            Only the squares ``z_a^2``.
+            Second moments: only the squares ``z_a^2``.
 
         Returns
         -------
-        ndarray of shape (P, T, N)
-            ``z_a z_b`` for ``b >= a`` (row-major upper triangle, ``T = Dj (Dj
-            + 1) / 2``), or ``z_a^2`` (``T = Dj``). Kept because EM multiplies
-            the same features by new responsibilities in every M-step: one
-            GEMM with them gives every component's scatter (the O(N Dj^2)
-            memory of the fit).
+        ndarray of shape (P (Dj + 1) + P T, N)
+            The rows of ``augmented`` (``[z^(j) - shift_j; 1]`` frame after
+            frame), then per frame ``z_a z_b`` for ``b >= a`` (row-major upper
+            triangle, ``T = Dj (Dj + 1) / 2``), or ``z_a^2`` (``T = Dj``). Kept
+            because EM multiplies the same features by new responsibilities in
+            every M-step: one GEMM with them gives every component's count,
+            mean and scatter (the O(N Dj^2) memory of the fit). The first one
+            built takes ``augmented`` in (which becomes a view of it), so the
+            data are not held twice.
         """
-        if diagonal not in self._products:
+        feats = self._features.get(diagonal)
+        if feats is None:
+            p, dj, n = self.n_frames, self.dim, self.n_samples
+            rows = p * (dj + 1)
+            t = dj if diagonal else dj * (dj + 1) // 2
+            feats = np.empty((rows + p * t, n))
+            feats[:rows] = self.augmented.reshape(rows, n)
+            if not self._features:
+                self.augmented = feats[:rows].reshape(p, dj + 1, n)
+                self.centered = self.augmented[:, :dj]
             z = self.centered
+            second = feats[rows:].reshape(p, t, n)
             if diagonal:
-                feats = np.square(z)
+                np.square(z, out=second)
             else:
-                dj = self.dim
-                feats = np.empty((self.n_frames, dj * (dj + 1) // 2, self.n_samples))
                 row = 0
                 for a in range(dj):  # a block of rows per a: z_a z_b, b >= a
                     np.multiply(
-                        z[:, a : a + 1], z[:, a:], out=feats[:, row : row + dj - a]
+                        z[:, a : a + 1], z[:, a:], out=second[:, row : row + dj - a]
                     )
                     row += dj - a
-            self._products[diagonal] = feats
-        return self._products[diagonal]
+            self._features[diagonal] = feats
+        return feats
 
 
 class MomentStats(NamedTuple):
@@ -199,21 +215,41 @@ def _full_from_upper(dim: int) -> np.ndarray:
     return position.ravel()
 
 
-def _moment_sums(
-    data: FrameData, r: np.ndarray, diagonal: bool
-) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted sums of ``[z, 1]`` (K, P, Dj + 1) and of the second-moment
-    features (K, P, T) of :meth:`FrameData.products`; ``r`` is (K, N).
+def moment_sums(
+    data: FrameData,
+    r: np.ndarray,
+    cols: slice = slice(None),
+    diagonal: bool = False,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """Weighted sums of the features of :meth:`FrameData.moment_features`.
 
-    Two matrix products with the samples as the inner dimension; BLAS blocks
-    them for the cache.
+    One matrix product with the samples as the inner dimension; BLAS blocks it
+    for the cache. The sums of consecutive blocks of samples add up to those
+    of all of them: the blocked E-step takes them block by block while the
+    responsibilities are in cache (:func:`skpbd.mixture._estep.e_step_stats`).
+
+    Parameters
+    ----------
+    data : FrameData
+    r : ndarray of shape (K, B)
+        Weights of the samples ``cols``, components first.
+    cols : slice, default=slice(None)
+        The samples, ``B`` of them.
+    diagonal : bool, default=False
+        Squares only as second moments.
+    out : ndarray of shape (K, F), optional
+        Where to write the sums.
+
+    Returns
+    -------
+    ndarray of shape (K, F)
+        ``sum_n r_kn f_n`` of the ``F = P (Dj + 1) + P T`` features: per frame
+        the weighted sums of ``z`` and the count ``sum_n r_kn``, then the
+        second moments.
     """
-    p, dj, n = data.centered.shape
-    k = r.shape[0]
-    first = (r @ data.augmented.reshape(p * (dj + 1), n).T).reshape(k, p, dj + 1)
-    feats = data.products(diagonal)
-    second = (r @ feats.reshape(-1, n).T).reshape(k, p, -1)
-    return first, second
+    feats = data.moment_features(diagonal)
+    return np.matmul(r, feats[:, cols].T, out=out)
 
 
 def accumulate(
@@ -253,10 +289,42 @@ def accumulate(
     (array([2., 4.]), True)
     """
     r = resp.T
+    sums = moment_sums(data, r, diagonal=diagonal)
+    return from_sums(data, sums, r.sum(axis=1), r, diagonal)
+
+
+def from_sums(
+    data: FrameData,
+    sums: np.ndarray,
+    count: np.ndarray,
+    r: np.ndarray,
+    diagonal: bool = False,
+) -> MomentStats:
+    """The statistic from the sums of :func:`moment_sums` over all the samples.
+
+    Parameters
+    ----------
+    data : FrameData
+    sums : ndarray of shape (K, F)
+        As :func:`moment_sums` returns them (overwritten).
+    count : ndarray of shape (K,)
+        ``sum_n r_kn``, summed apart (numpy's pairwise sum: the counts, and so
+        every fit, stay those of the one-GEMM-per-moment M-step this replaced,
+        to the last bit for one block of samples).
+    r : ndarray of shape (K, N)
+        The weights they were taken with: the few components (and frames)
+        whose one-pass covariance would cancel are recomputed from them.
+    diagonal : bool, default=False
+
+    Returns
+    -------
+    MomentStats
+        As :func:`accumulate`.
+    """
     p, dj, _ = data.centered.shape
-    k = r.shape[0]
-    first, second = _moment_sums(data, r, diagonal)
-    count = r.sum(axis=1)
+    k = sums.shape[0]
+    first = sums[:, : p * (dj + 1)].reshape(k, p, dj + 1)
+    second = sums[:, p * (dj + 1) :].reshape(k, p, -1)
     nk = count + TINY_COUNT
     means_c = first[:, :, :dj] / nk[:, None, None]
     second /= nk[:, None, None]

@@ -370,6 +370,10 @@ default='time'
         """Log-normalizer (N,) and responsibilities (N, K) (eq. 6.0.1)."""
         return _estep.e_step(data, *self._components(), threads=self._threads())
 
+    def _e_step_stats(self, data):
+        """E-step and the M-step's statistic in one threaded pass over the data."""
+        return _estep.e_step_stats(data, *self._components(), threads=self._threads())
+
     def _log_likelihood(self, data) -> np.ndarray:
         """``log p(z)`` per sample (eq. 6.0.1), (N,)."""
         return _estep.log_likelihood(data, *self._components(), threads=self._threads())
