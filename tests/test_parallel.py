@@ -15,6 +15,7 @@ from skpbd import GMM, TPGMM
 from skpbd._parallel import MIN_PARALLEL_BLOCKS, n_threads
 from skpbd.datasets import make_tp_demonstrations
 from skpbd.frames import project
+from skpbd.mixture._estep import BlockedLogProb
 
 pytestmark = pytest.mark.filterwarnings("ignore", category=ConvergenceWarning)
 
@@ -40,8 +41,10 @@ def test_fit_and_scores_do_not_depend_on_the_thread_count(covariance_type):
         ).fit(X)
         for n_jobs in (1, 2, 3)
     ]
+    # Enough blocks that two and three threads share them.
     data = fits[0]._em_data(X)
-    assert data.n_samples // fits[0]._threads() >= 1
+    step = BlockedLogProb(data, *fits[0]._components()).step
+    assert -(-data.n_samples // step) >= max(3, MIN_PARALLEL_BLOCKS)
     for other in fits[1:]:
         _close(other.lower_bounds_, fits[0].lower_bounds_)
         _close(other.means_, fits[0].means_)

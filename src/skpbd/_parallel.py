@@ -25,7 +25,7 @@ from functools import cache
 
 from ._validation import check_int
 
-__all__ = ["map_blocks", "n_threads", "runs_serially"]
+__all__ = ["map_blocks", "n_threads"]
 
 # Below this many blocks a pool costs more (~0.1 ms to hand the tasks over and
 # wake the threads) than it can save.
@@ -110,12 +110,7 @@ def n_threads(n_jobs) -> int:
     return check_int(n_jobs, "n_jobs", low=1)
 
 
-def runs_serially(n: int, step: int, threads: int) -> bool:
-    """Whether :func:`map_blocks` runs these blocks in the calling thread."""
-    return threads <= 1 or -(-n // step) < MIN_PARALLEL_BLOCKS
-
-
-def map_blocks(fn: Callable[[slice], None], n: int, step: int, threads: int) -> None:
+def map_blocks(fn: Callable[[slice], None], n: int, step: int, n_jobs) -> None:
     """Call ``fn(slice)`` for consecutive blocks of ``step`` of ``n`` samples.
 
     Parameters
@@ -124,13 +119,15 @@ def map_blocks(fn: Callable[[slice], None], n: int, step: int, threads: int) -> 
         Processes one block and writes its result in place; must not touch
         another block's output.
     n, step : int
-        Samples and block length; the blocks do not depend on ``threads``.
-    threads : int
-        Pool size; the blocks run serially when it is 1 or there are fewer than
-        ``MIN_PARALLEL_BLOCKS`` of them.
+        Samples and block length; the blocks do not depend on the thread count.
+    n_jobs : int or None
+        Threads, as :func:`n_threads` reads it; resolved only when there are
+        at least ``MIN_PARALLEL_BLOCKS`` blocks (fewer run serially, and a
+        small fit's iterations do not query the BLAS library for its limit).
     """
     blocks = [slice(start, min(start + step, n)) for start in range(0, n, step)]
-    if runs_serially(n, step, threads):
+    threads = 1 if len(blocks) < MIN_PARALLEL_BLOCKS else n_threads(n_jobs)
+    if threads <= 1:
         for cols in blocks:
             fn(cols)
         return

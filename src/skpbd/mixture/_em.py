@@ -288,10 +288,6 @@ class BaseMixture(DocLinkMixin, FastTransformMixin, DensityMixin, BaseEstimator)
         """Statistics of the union of two sets of samples (default: same chart)."""
         return _stats.add(a, b)
 
-    def _threads(self) -> int:
-        """Threads for the blocked E-step and scoring (``n_jobs``)."""
-        return _parallel.n_threads(getattr(self, "n_jobs", 1))
-
     def _e_step_stats(self, data):
         """The E-step's mean log-likelihood and the M-step's statistic, or None.
 
@@ -383,6 +379,7 @@ class BaseMixture(DocLinkMixin, FastTransformMixin, DensityMixin, BaseEstimator)
                 "needs data. Use fewer components or more samples."
             )
         check_real(self.tol, "tol", low=0.0)
+        _parallel.n_threads(getattr(self, "n_jobs", 1))  # ValueError naming n_jobs
         reg_covar = check_real(self.reg_covar, "reg_covar", low=0.0)
         check_int(self.max_iter, "max_iter", low=0)
         check_int(self.n_init, "n_init", low=1)

@@ -13,6 +13,7 @@ the peak memory stays O(N K).
 
 from __future__ import annotations
 
+import math
 import threading
 
 import numpy as np
@@ -81,7 +82,8 @@ class BlockedLogProb:
         u_aug *= _SQRT_HALF
         self._u_aug = u_aug.reshape(p, d * k, d + 1)
         self._z_aug = data.augmented
-        log_det_prec = 2.0 * np.log(np.diagonal(u, axis1=-2, axis2=-1)).sum(axis=(1, 2))
+        diag = u.reshape(k, p, d * d)[..., :: d + 1]
+        log_det_prec = 2.0 * np.add.reduce(np.log(diag).reshape(k, p * d), axis=1)
         # Zero weights (weights_init may hold them) give -708 instead of -inf: the
         # same responsibilities, as the normalization clips at EXP_FLOOR anyway.
         log_w = np.log(np.maximum(weights, _TINY))
@@ -116,8 +118,9 @@ class BlockedLogProb:
                 np.add(out, row, out=out)
         np.subtract(self._const, out, out=out)
 
-    def run(self, fn, out: np.ndarray, threads: int) -> None:
-        """``into`` every block of ``out`` (K, N), then ``fn(cols, block)``."""
+    def run(self, fn, out: np.ndarray, n_jobs) -> None:
+        """``into`` every block of ``out`` (K, N), then ``fn(cols, block)``, on
+        ``n_jobs`` threads (:func:`skpbd._parallel.map_blocks`)."""
         n = self._data.n_samples
         shape = (*self._shape, min(self.step, n))
 
@@ -126,7 +129,7 @@ class BlockedLogProb:
             self.into(cols, block, _scratch(shape))
             fn(cols, block)
 
-        map_blocks(one, n, self.step, threads)
+        map_blocks(one, n, self.step, n_jobs)
 
 
 _buffers = threading.local()
@@ -139,7 +142,7 @@ def _scratch(shape: tuple[int, ...]) -> np.ndarray:
     iteration; each thread (the caller and the kept pool's) keeps one buffer of
     up to ``2 * BLOCK_ELEMENTS``, a larger one is made for the call.
     """
-    size = int(np.prod(shape))
+    size = math.prod(shape)
     flat = getattr(_buffers, "flat", None)
     if flat is None or flat.size < size:
         flat = np.empty(size)
@@ -148,7 +151,7 @@ def _scratch(shape: tuple[int, ...]) -> np.ndarray:
     return flat[:size].reshape(shape)
 
 
-def weighted_log_prob(data: FrameData, *params: np.ndarray, threads: int = 1):
+def weighted_log_prob(data: FrameData, *params: np.ndarray, n_jobs=1):
     """``log pi_k + log p(z | k)`` (eq. 2.0.5, 6.0.1), (N, K).
 
     ``params`` are ``(weights, means, precisions_cholesky)`` of
@@ -157,11 +160,11 @@ def weighted_log_prob(data: FrameData, *params: np.ndarray, threads: int = 1):
     """
     blocks = BlockedLogProb(data, *params)
     out = np.empty((blocks.n_components, data.n_samples))
-    blocks.run(lambda cols, block: None, out, threads)
+    blocks.run(lambda cols, block: None, out, n_jobs)
     return out.T
 
 
-def log_likelihood(data: FrameData, *params: np.ndarray, threads: int = 1):
+def log_likelihood(data: FrameData, *params: np.ndarray, n_jobs=1):
     """``log p(z)`` per sample (eq. 2.0.2), (N,), normalized block by block."""
     blocks = BlockedLogProb(data, *params)
     out = np.empty(data.n_samples)
@@ -171,19 +174,19 @@ def log_likelihood(data: FrameData, *params: np.ndarray, threads: int = 1):
         total, peak = exp_normalize_columns(block)
         out[cols] = np.log(total) + peak
 
-    blocks.run(normalize, work, threads)
+    blocks.run(normalize, work, n_jobs)
     return out
 
 
 def e_step(
-    data: FrameData, *params: np.ndarray, threads: int = 1
+    data: FrameData, *params: np.ndarray, n_jobs=1
 ) -> tuple[np.ndarray, np.ndarray]:
     """Log-normalizer (N,) and responsibilities (N, K) (eq. 2.0.5), blocked.
 
     ``params`` are ``(weights, means, precisions_cholesky)``. The
     responsibilities are the transposed view of a (K, N) work array of
     ``data``, kept between EM iterations (fresh pages cost more than the
-    normalization): valid until the next E-step on the same data. ``threads``
+    normalization): valid until the next E-step on the same data. ``n_jobs``
     blocks run at once (:func:`skpbd._parallel.map_blocks`); the result does not
     depend on it.
     """
@@ -196,27 +199,28 @@ def e_step(
         log_norm[cols] = np.log(total) + peak
         block /= total
 
-    blocks.run(normalize, resp, threads)
+    blocks.run(normalize, resp, n_jobs)
     return log_norm, resp.T
 
 
 def e_step_stats(
-    data: FrameData, *params: np.ndarray, threads: int = 1, diagonal: bool = False
+    data: FrameData, *params: np.ndarray, n_jobs=1, diagonal: bool = False
 ) -> tuple[float, MomentStats]:
     """One EM pass over the data: the E-step and the statistic the M-step needs.
 
     Each block of samples is normalized (eq. 2.0.5) and, while its
     responsibilities are in cache, multiplied into its sums
     (:func:`~skpbd.mixture._stats.moment_sums`): the whole iteration runs on
-    ``threads`` cores and reads the data once. The blocks' sums are added in
-    block order, so the result does not depend on ``threads``.
+    ``n_jobs`` cores and reads the data once. The blocks' sums are added in
+    block order, so the result does not depend on the thread count.
 
     Parameters
     ----------
     data : FrameData
     *params : ndarray
         ``(weights, means, precisions_cholesky)`` of :class:`BlockedLogProb`.
-    threads : int, default=1
+    n_jobs : int or None, default=1
+        Threads (:func:`skpbd._parallel.n_threads`).
     diagonal : bool, default=False
         Variances only (:func:`~skpbd.mixture._stats.accumulate`).
 
@@ -239,11 +243,17 @@ def e_step_stats(
     def normalize(cols, block):
         i = cols.start // step
         total, peak = exp_normalize_columns(block)
-        log_sums[i] = np.log(total).sum() + peak.sum()
         block /= total
+        total = np.log(total, out=total)
+        log_sums[i] = np.add.reduce(total) + np.add.reduce(peak)
         moment_sums(data, block, cols, diagonal, out=sums[i])
-        block.sum(axis=1, out=counts[i])
+        np.add.reduce(block, axis=1, out=counts[i])
 
-    blocks.run(normalize, resp, threads)
-    stats = from_sums(data, sums.sum(axis=0), counts.sum(axis=0), resp, diagonal)
-    return float(log_sums.sum()) / n, stats
+    blocks.run(normalize, resp, n_jobs)
+    stats = from_sums(data, _total(sums), _total(counts), resp, diagonal)
+    return float(_total(log_sums)) / n, stats
+
+
+def _total(parts: np.ndarray) -> np.ndarray:
+    """The sum of the blocks' parts (first axis), in block order."""
+    return parts[0] if len(parts) == 1 else np.add.reduce(parts, axis=0)

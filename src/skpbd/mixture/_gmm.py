@@ -301,16 +301,16 @@ default='kmeans'
     def _weighted_log_prob(self, data):
         """``log pi_k + log N(z | mu_k, Sigma_k)``, (N, K) (eq. 2.0.5)."""
         return _estep.weighted_log_prob(
-            data, *self._components(), threads=self._threads()
+            data, *self._components(), n_jobs=self.n_jobs
         )
 
     def _log_likelihood(self, data) -> np.ndarray:
         """``log p(z)`` (eq. 2.0.2), (N,)."""
-        return _estep.log_likelihood(data, *self._components(), threads=self._threads())
+        return _estep.log_likelihood(data, *self._components(), n_jobs=self.n_jobs)
 
     def _e_step(self, data) -> tuple[np.ndarray, np.ndarray]:
         """Log-normalizer (N,) and responsibilities (N, K) (eq. 2.0.5)."""
-        return _estep.e_step(data, *self._components(), threads=self._threads())
+        return _estep.e_step(data, *self._components(), n_jobs=self.n_jobs)
 
     def _e_step_stats(self, data):
         """E-step and the M-step's statistic in one threaded pass over the data.
@@ -323,7 +323,7 @@ default='kmeans'
         return _estep.e_step_stats(
             data,
             *self._components(),
-            threads=self._threads(),
+            n_jobs=self.n_jobs,
             diagonal=self._diagonal_stats(),
         )
 

@@ -334,10 +334,11 @@ def from_sums(
     else:
         cov = np.take(second, _full_from_upper(dj), axis=2).reshape(k, p, dj, dj)
         cov -= means_c[..., :, None] * means_c[..., None, :]
-        var = np.diagonal(cov, axis1=-2, axis2=-1)
+        var = cov.reshape(k, p, dj * dj)[..., :: dj + 1]  # the diagonals, a view
     spread = np.maximum(var, _TINY)
-    kk, pp = np.nonzero((np.square(means_c) > CANCELLATION_LIMIT * spread).any(-1))
-    if kk.size:
+    cancels = np.square(means_c) > CANCELLATION_LIMIT * spread
+    if cancels.any():
+        kk, pp = np.nonzero(cancels.any(-1))
         exact = _centred_scatter(data, r, kk, pp, means_c[kk, pp], diagonal)
         exact /= nk[kk].reshape((-1,) + (1,) * (exact.ndim - 1))
         cov[kk, pp] = exact if diagonal else _gauss.symmetrize(exact)

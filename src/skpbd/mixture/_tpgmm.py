@@ -332,7 +332,6 @@ default='time'
             stats, "full", self.reg_covar, self.eigenvalue_floor
         )
         self.weights_ = weights
-        self._log_weights_ = np.log(weights)  # weights > 0
         self.means_ = means
         self._set_covariances(cov)
 
@@ -363,20 +362,20 @@ default='time'
     def _weighted_log_prob(self, data):
         """``log pi_k + sum_j log N(z^(j) | mu_k^(j), Sigma_k^(j))``, (N, K)."""
         return _estep.weighted_log_prob(
-            data, *self._components(), threads=self._threads()
+            data, *self._components(), n_jobs=self.n_jobs
         )
 
     def _e_step(self, data) -> tuple[np.ndarray, np.ndarray]:
         """Log-normalizer (N,) and responsibilities (N, K) (eq. 6.0.1)."""
-        return _estep.e_step(data, *self._components(), threads=self._threads())
+        return _estep.e_step(data, *self._components(), n_jobs=self.n_jobs)
 
     def _e_step_stats(self, data):
         """E-step and the M-step's statistic in one threaded pass over the data."""
-        return _estep.e_step_stats(data, *self._components(), threads=self._threads())
+        return _estep.e_step_stats(data, *self._components(), n_jobs=self.n_jobs)
 
     def _log_likelihood(self, data) -> np.ndarray:
         """``log p(z)`` per sample (eq. 6.0.1), (N,)."""
-        return _estep.log_likelihood(data, *self._components(), threads=self._threads())
+        return _estep.log_likelihood(data, *self._components(), n_jobs=self.n_jobs)
 
     def _n_parameters(self) -> int:
         """``K - 1`` weights and, per component and frame, a mean and a full
