@@ -2,7 +2,9 @@
 
 The blocks do not depend on the thread count; only BLAS's own kernels may round a
 block's product differently with one thread and with several (a few ulps), so
-the results are held equal to 1e-12 relative to their magnitude.
+the results are held equal to 1e-12 relative to their magnitude. The one-pass EM
+iteration (E-step and the M-step's sums block by block) is held equal to the
+E-step followed by the statistic of its responsibilities.
 """
 
 import os
@@ -15,7 +17,8 @@ from skpbd import GMM, TPGMM
 from skpbd._parallel import MIN_PARALLEL_BLOCKS, n_threads
 from skpbd.datasets import make_tp_demonstrations
 from skpbd.frames import project
-from skpbd.mixture._estep import BlockedLogProb
+from skpbd.mixture._estep import BlockedLogProb, e_step, e_step_stats
+from skpbd.mixture._stats import accumulate
 
 pytestmark = pytest.mark.filterwarnings("ignore", category=ConvergenceWarning)
 
@@ -71,3 +74,40 @@ def test_thread_counts():
         n_threads(0)
     with pytest.raises(ValueError, match="n_jobs"):
         GMM(2, n_jobs=0).fit(np.random.default_rng(0).normal(size=(10, 2)))
+
+
+def _one_pass_against_two_steps(data, params, diagonal):
+    """The fused pass's bound and statistic against the E-step's
+    responsibilities accumulated afterwards, for 1 and 2 threads."""
+    log_norm, resp = e_step(data, *params)
+    ref = accumulate(data, resp.copy(), diagonal=diagonal)
+    bound_ref = log_norm.mean()
+    for n_jobs in (1, 2):
+        bound, stats = e_step_stats(data, *params, n_jobs=n_jobs, diagonal=diagonal)
+        assert abs(bound - bound_ref) <= 1e-12 * abs(bound_ref)
+        for name in ("count", "mean", "cov"):
+            _close(getattr(stats, name), getattr(ref, name))
+        np.testing.assert_array_equal(stats.origin, ref.origin)
+
+
+@pytest.mark.parametrize("covariance_type", ["full", "diag"])
+def test_one_pass_statistics_equal_e_step_then_accumulate(covariance_type):
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(50_000, 3)) + rng.integers(0, 4, (50_000, 1)) * 3.0
+    gmm = GMM(
+        5, covariance_type=covariance_type, max_iter=2, tol=0, random_state=0
+    ).fit(X)
+    data = gmm._em_data(X)
+    params = gmm._components()
+    assert -(-len(X) // BlockedLogProb(data, *params).step) >= MIN_PARALLEL_BLOCKS
+    _one_pass_against_two_steps(data, params, covariance_type == "diag")
+
+
+def test_one_pass_statistics_of_frames_equal_e_step_then_accumulate():
+    demos = make_tp_demonstrations(n_demos=40, n_steps=500, random_state=0)
+    local = project(demos.y, demos.frames)
+    tp = TPGMM(5, random_state=0, max_iter=2, tol=0).fit(demos.X, local)
+    data = tp._em_data(tp._fit_data(demos.X, local))
+    params = tp._components()
+    assert -(-data.n_samples // BlockedLogProb(data, *params).step) >= 4
+    _one_pass_against_two_steps(data, params, False)

@@ -8,7 +8,9 @@ samples on the centred data of :class:`~skpbd.mixture._stats.FrameData`. A
 TPGMM sums the distances of its frames (the product of eq. 6.0.1); a GMM is its
 one-frame case. The sample axis is last: each block is (K, block), small enough
 to stay in cache while it is normalized (log-sum-exp over the components), and
-the peak memory stays O(N K).
+the peak memory stays O(N K). In EM, :func:`e_step_stats` also takes the
+M-step's sums of each block while its responsibilities are in cache, so that one
+iteration is one threaded pass over the data.
 """
 
 from __future__ import annotations
@@ -64,11 +66,6 @@ class BlockedLogProb:
         k = len(weights)
         u = precisions_cholesky.reshape(k, p, d, d)
         centre = means.reshape(k, p, d) - data.shift
-        # Rows U_kj^T / sqrt(2), in frame j's block of columns, and -U_kj^T (mu_kj
-        # - c_j) / sqrt(2) in that frame's column of ones, so that the squares of
-        # the rows of one component sum to half its Mahalanobis distance summed
-        # over the frames. One (K P Dj, P (Dj + 1)) matrix, zero off the frame
-        # blocks: a single GEMM per block of samples (for P = 1, GMM's product).
         # Per frame j, rows (e, k): U_kj^T[e] / sqrt(2) in the columns of z_j - c_j
         # and -(U_kj^T (mu_kj - c_j))[e] / sqrt(2) in the column of ones, so that
         # the squares of the rows of component k, over every frame and e, sum to
