@@ -111,3 +111,25 @@ def test_one_pass_statistics_of_frames_equal_e_step_then_accumulate():
     params = tp._components()
     assert -(-data.n_samples // BlockedLogProb(data, *params).step) >= 4
     _one_pass_against_two_steps(data, params, False)
+
+
+def test_single_threaded_blas_limits_and_restores():
+    # Oracle: threadpoolctl's own report of every BLAS library's thread count.
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from skpbd._parallel import single_threaded_blas
+
+    def blas_threads():
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    with threadpool_limits(2, user_api="blas"):
+        outside = blas_threads()
+        with single_threaded_blas():
+            assert blas_threads() == [1] * len(outside)
+            with single_threaded_blas():  # nested: still one, then still one
+                assert blas_threads() == [1] * len(outside)
+            assert blas_threads() == [1] * len(outside)
+        assert blas_threads() == outside
+        with pytest.raises(RuntimeError), single_threaded_blas():
+            raise RuntimeError  # restored on the way out of an exception too
+        assert blas_threads() == outside

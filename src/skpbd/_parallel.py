@@ -25,7 +25,7 @@ from functools import cache
 
 from ._validation import check_int
 
-__all__ = ["map_blocks", "n_threads"]
+__all__ = ["map_blocks", "n_threads", "single_threaded_blas"]
 
 # Below this many blocks a pool costs more (~0.1 ms to hand the tasks over and
 # wake the threads) than it can save.
@@ -51,8 +51,16 @@ def _blas_threads() -> int:
 
 
 @contextmanager
-def _single_threaded_blas():
-    """BLAS limited to one thread inside the block, restored after it."""
+def single_threaded_blas():
+    """BLAS limited to one thread inside the block, restored after it.
+
+    Every product of the blocked kernels is thin (an inner or an outer
+    dimension of a few columns): BLAS's own threads gain little on them, and
+    when another process holds a core they wait for it. Measured under load
+    (2 cores busy): a (4, 5000) x (5000, 78) product took 160 ms on two BLAS
+    threads against 0.4 ms on one. The limit costs ~8 us (cached
+    controllers).
+    """
     libs = _blas_libraries()
     before = [lib.num_threads for lib in libs]
     for lib, threads in zip(libs, before, strict=True):
@@ -128,8 +136,9 @@ def map_blocks(fn: Callable[[slice], None], n: int, step: int, n_jobs) -> None:
     blocks = [slice(start, min(start + step, n)) for start in range(0, n, step)]
     threads = 1 if len(blocks) < MIN_PARALLEL_BLOCKS else n_threads(n_jobs)
     if threads <= 1:
-        for cols in blocks:
-            fn(cols)
+        with single_threaded_blas():
+            for cols in blocks:
+                fn(cols)
         return
     # One task per thread, each a contiguous run of blocks: fewer futures and
     # each thread's data stay together in memory.
@@ -142,7 +151,7 @@ def map_blocks(fn: Callable[[slice], None], n: int, step: int, n_jobs) -> None:
         for cols in chunk:
             fn(cols)
 
-    with _single_threaded_blas():
+    with single_threaded_blas():
         # The calling thread runs the first run itself: one thread less to wake.
         futures = [_pool(threads - 1).submit(run, chunk) for chunk in runs[1:]]
         try:

@@ -30,6 +30,7 @@ from scipy.optimize import minimize
 
 from skpbd._gauss import LOG_2PI, inv_cholesky, log_det_from_cholesky
 from skpbd._numeric import EPS, TINY_COUNT
+from skpbd._parallel import single_threaded_blas
 from skpbd.mixture._stats import FrameData, MomentStats, accumulate
 
 __all__ = [
@@ -294,14 +295,17 @@ def _factor_analysis(
 
     low = np.log(UNIQUENESS_FLOOR)
     start = np.clip(np.log(u0), low, 0.0)
-    minimize(
-        objective,
-        start,
-        jac=True,
-        method="L-BFGS-B",
-        bounds=[(low, 0.0)] * len(start),
-        options={"maxiter": max_iter, "ftol": 1e3 * EPS, "gtol": 1e-10},
-    )
+    # D-sized vectors and matrices: on BLAS's own threads, L-BFGS-B's small
+    # LAPACK calls took 1.7 ms each once another process held a core.
+    with single_threaded_blas():
+        minimize(
+            objective,
+            start,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=[(low, 0.0)] * len(start),
+            options={"maxiter": max_iter, "ftol": 1e3 * EPS, "gtol": 1e-10},
+        )
     return best[2], best[1]
 
 

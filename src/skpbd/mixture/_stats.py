@@ -33,6 +33,7 @@ import numpy as np
 
 from .. import _gauss
 from .._numeric import BLOCK_ELEMENTS, CANCELLATION_LIMIT, TINY_COUNT
+from .._parallel import single_threaded_blas
 
 __all__ = [
     "COVARIANCE_TYPES",
@@ -289,7 +290,8 @@ def accumulate(
     (array([2., 4.]), True)
     """
     r = resp.T
-    sums = moment_sums(data, r, diagonal=diagonal)
+    with single_threaded_blas():  # a thin product (see single_threaded_blas)
+        sums = moment_sums(data, r, diagonal=diagonal)
     return from_sums(data, sums, r.sum(axis=1), r, diagonal)
 
 
