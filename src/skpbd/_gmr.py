@@ -39,6 +39,7 @@ mixtures row by row.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -270,8 +271,34 @@ def _per_query(terms: GMRTerms) -> bool:
     return terms.mean_in.ndim == 3
 
 
+class _Affine:
+    """``stacked @ x + stacked_offset`` of blocks of queries in one product.
+
+    The offsets are the last column of the matrix and the queries get a row of
+    ones, so one GEMM (inner size ``D_in + 1`` >= 2: OpenBLAS is ~30x slower for
+    inner size 1) gives every component's halved whitened input and mean
+    (eq. 3.0.5, 3.0.3). The buffers are reused by every block of one call
+    (fresh pages are expensive on this machine, module notes of ``_numeric``).
+    """
+
+    def __init__(self, terms: GMRTerms, size: int):
+        self.matrix = np.concatenate(
+            [terms.stacked, terms.stacked_offset[:, None]], axis=1
+        )
+        self._x = np.empty(self.matrix.shape[1] * size)
+        self._v = np.empty(self.matrix.shape[0] * size)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        b, d_in = x.shape
+        lifted = self._x[: (d_in + 1) * b].reshape(d_in + 1, b)
+        lifted[:d_in] = x.T
+        lifted[d_in] = 1.0
+        v = self._v[: self.matrix.shape[0] * b].reshape(-1, b)
+        return np.matmul(self.matrix, lifted, out=v)
+
+
 def _log_joint_and_means(
-    terms: GMRTerms, x: np.ndarray
+    terms: GMRTerms, x: np.ndarray, affine: _Affine | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """``log pi_i + log N(x | mu_i^I, Sigma_i^I)`` (K, B), ``mu_i^O(x)`` (K, D_out, B).
 
@@ -279,21 +306,20 @@ def _log_joint_and_means(
     ----------
     terms : GMRTerms
     x : ndarray of shape (B, D_in)
+    affine : _Affine, optional
+        The product of shared terms, with buffers for blocks of at least B
+        queries; both results are then views of its buffer.
     """
     b, d_in = x.shape
     if not _per_query(terms):
         k, d_out = terms.offset.shape
         nw = k * d_in
-        # eq. 3.0.5 (halved whitened inputs) and 3.0.3 in one product; with one
-        # input column a broadcast product (BLAS is ~30x slower for inner size 1).
-        v = terms.stacked * x.T if d_in == 1 else terms.stacked @ x.T
-        v += terms.stacked_offset[:, None]
+        v = (affine or _Affine(terms, b))(x)
         z = v[:nw]
         z *= z
-        if d_in == 1:
-            log_p = terms.log_const[:, None] - z
-        else:
-            log_p = terms.log_const[:, None] - z.reshape(k, d_in, b).sum(axis=1)
+        if d_in > 1:
+            z = z.reshape(k, d_in, b).sum(axis=1)
+        log_p = np.subtract(terms.log_const[:, None], z, out=z)
         return log_p, v[nw:].reshape(k, d_out, b)
     diff = x[:, None, :] - terms.mean_in  # (B, K, D_in)
     z = (terms.inv_chol_in @ diff[..., None])[..., 0]
@@ -369,13 +395,18 @@ def normalize(log_joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return log_joint, np.log(total) + peak
 
 
-def _weights(terms: GMRTerms, x: np.ndarray, with_marginal: bool = False):
+def _weights(
+    terms: GMRTerms,
+    x: np.ndarray,
+    with_marginal: bool = False,
+    affine: _Affine | None = None,
+):
     """Normalized weights (K, B), log marginal (B,) or None, means (K, D_out, B).
 
     Callers silence overflow warnings (``np.errstate``): far queries overflow
     on purpose before the far-query branch takes them over.
     """
-    log_p, mu = _log_joint_and_means(terms, x)
+    log_p, mu = _log_joint_and_means(terms, x, affine)
     total, peak = exp_normalize_columns(log_p)  # log_p <- exp(log_p - peak)
     h = log_p
     h /= total
@@ -402,25 +433,36 @@ def _take(terms: GMRTerms, idx: np.ndarray) -> GMRTerms:
     return GMRTerms(*(f if f is None or np.ndim(f) == 0 else f[idx] for f in terms))
 
 
+@functools.cache
+def _triangle(d: int) -> tuple[np.ndarray, np.ndarray]:
+    """Flat indices of the upper triangle of a (d, d) matrix in row order, and
+    for each flat entry of the full matrix its position in that triangle."""
+    rows, cols = np.triu_indices(d)
+    position = np.empty((d, d), dtype=np.intp)
+    position[rows, cols] = position[cols, rows] = np.arange(len(rows))
+    return rows * d + cols, position.ravel()
+
+
 def total_covariance(
     h: np.ndarray, dev: np.ndarray, within: np.ndarray, out: np.ndarray | None = None
 ) -> np.ndarray:
     """Eq. 3.0.14 in centred form: ``within + sum_i h_i d_i d_i^T``.
 
-    One weighted sum over the components per entry of the upper triangle (a
-    loop over the D_out (D_out + 1) / 2 entries, each batched over components
-    and queries: four times faster than one einsum over all entries for
-    D_out = 3); the lower triangle is a copy, so the result is exactly
-    symmetric.
+    With ``g_i = sqrt(h_i) d_i`` (in place of ``dev``), each row ``o`` of the
+    upper triangle, ``sum_i g_io g_ip`` for ``p >= o``, is one contraction over
+    the components batched over the queries (D_out calls); the lower triangle
+    is a copy, so the result is exactly symmetric.
 
     Parameters
     ----------
     h : ndarray of shape (K, B)
         Normalized weights.
     dev : ndarray of shape (K, D_out, B)
-        Deviations ``d_i = mu_i - mean`` of the component means from the mean.
+        Deviations ``d_i = mu_i - mean`` of the component means from the mean;
+        overwritten.
     within : ndarray of shape (D_out * D_out, B)
-        ``sum_i h_i Sigma_i^O``, flattened (symmetric per query).
+        ``sum_i h_i Sigma_i^O``, flattened (symmetric per query; its upper
+        triangle is read).
     out : ndarray of shape (B, D_out, D_out), optional
         Where to write the result.
 
@@ -429,18 +471,18 @@ def total_covariance(
     ndarray of shape (B, D_out, D_out)
     """
     k, d_out, b = dev.shape
-    hd = dev * h[:, None, :]
-    upper = np.empty((d_out, d_out, b))  # entries contiguous over the queries
-    for i in range(d_out):
-        for j in range(i, d_out):
-            np.einsum("kb,kb->b", hd[:, i], dev[:, j], out=upper[i, j])
-            if j != i:
-                upper[j, i] = upper[i, j]
-    flat = upper.reshape(d_out * d_out, b)
-    flat += within
+    flat_upper, full = _triangle(d_out)
+    upper = within[flat_upper]  # rows of the triangle, contiguous over queries
+    dev *= np.sqrt(h)[:, None, :]
+    part = np.empty((d_out, b))
+    row = 0
+    for o in range(d_out):
+        np.einsum("kb,kpb->pb", dev[:, o], dev[:, o:], out=part[: d_out - o])
+        upper[row : row + d_out - o] += part[: d_out - o]
+        row += d_out - o
     if out is None:
-        return np.ascontiguousarray(flat.T).reshape(b, d_out, d_out)
-    out[...] = flat.T.reshape(b, d_out, d_out)
+        out = np.empty((b, d_out, d_out))
+    out[...] = upper[full].T.reshape(b, d_out, d_out)
     return out
 
 
@@ -494,15 +536,16 @@ def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
     n, d_out = x.shape[0], terms.offset.shape[-1]
     mean = np.empty((n, d_out))
     cov = np.empty((n, d_out, d_out)) if return_cov else None
+    affine = None if _per_query(terms) else _Affine(terms, min(n, _BLOCK))
     with np.errstate(over="ignore", invalid="ignore"):
         for start in range(0, n, _BLOCK):
             cols = slice(start, start + _BLOCK)
             block = terms if not _per_query(terms) else _take(terms, cols)
-            h, _, mu = _weights(block, x[cols])
+            h, _, mu = _weights(block, x[cols], affine=affine)
             m = np.einsum("kb,kob->ob", h, mu)  # eq. 3.0.8
             mean[cols] = m.T
             if return_cov:
-                mu -= m  # the deviations, in place (mu is a fresh temporary)
+                mu -= m  # the deviations, in place (mu is a work buffer)
                 total_covariance(h, mu, _within(block, h), out=cov[cols])
     _check_finite(mean)
     if return_cov:
@@ -528,11 +571,10 @@ def _moments_row(terms: GMRTerms, x: np.ndarray):
     v += terms.stacked_offset
     z = v[:nw]
     z *= z
-    if nw == k:  # one input column
-        log_p = terms.log_const - z
-    else:
-        log_p = terms.log_const - z.reshape(k, -1).sum(axis=1)
-    peak = log_p.max()
+    if nw > k:  # several input columns
+        z = z.reshape(k, -1).sum(axis=1)
+    log_p = np.subtract(terms.log_const, z, out=z)
+    peak = max(log_p.tolist())  # K Python floats: cheaper than a reduction
     # As in _weights: a far query (or an overflowed one) takes the block path.
     if not peak > terms.far_floor:
         return _moments_blocks(terms, x[None], True)
@@ -542,7 +584,7 @@ def _moments_row(terms: GMRTerms, x: np.ndarray):
     dev = mu - mean
     cov = (h @ terms.cond_flat).reshape(d_out, d_out)
     cov += (dev.T * h) @ dev  # eq. 3.0.14, centred; finite below row_bound
-    cov += cov.T  # exactly symmetric, as the gains' bitwise symmetry test wants
+    cov = cov + cov.T  # exactly symmetric, as the gains' bitwise symmetry test wants
     cov *= 0.5
     return mean[None], cov[None]
 

@@ -6,6 +6,8 @@ instead of writing the number again.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -87,7 +89,9 @@ def exp_normalize_columns(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         Column maxima (0 where a column is all ``-inf``).
     """
     peak = w.max(axis=0)
-    peak[~np.isfinite(peak)] = 0.0
+    # A finite sum proves every peak finite (the common case, in one call).
+    if not math.isfinite(peak.sum()):
+        peak[~np.isfinite(peak)] = 0.0
     w -= peak
     np.maximum(w, EXP_FLOOR, out=w)
     np.exp(w, out=w)
@@ -115,7 +119,9 @@ def exp_normalize(v: np.ndarray, peak: float) -> np.ndarray:
     """
     v -= peak
     np.exp(v, out=v)
-    v /= v.sum()
+    # Summed in order as Python floats (cheaper than a reduction for K values,
+    # and the order of exp_normalize_columns' sum over the components).
+    v /= sum(v.tolist())
     return v
 
 
