@@ -271,34 +271,47 @@ def _per_query(terms: GMRTerms) -> bool:
     return terms.mean_in.ndim == 3
 
 
-class _Affine:
-    """``stacked @ x + stacked_offset`` of blocks of queries in one product.
+class _BlockWork:
+    """The products of shared terms for blocks of queries, and their buffers.
 
-    The offsets are the last column of the matrix and the queries get a row of
-    ones, so one GEMM (inner size ``D_in + 1`` >= 2: OpenBLAS is ~30x slower for
-    inner size 1) gives every component's halved whitened input and mean
-    (eq. 3.0.5, 3.0.3). The buffers are reused by every block of one call
-    (fresh pages are expensive on this machine, module notes of ``_numeric``).
+    ``lift(x)`` is ``stacked @ x + stacked_offset`` in one product: the offsets
+    are the last column of the matrix and the queries get a row of ones,
+    giving every component's halved whitened input and mean (eq. 3.0.5,
+    3.0.3). The product is an einsum: with inner size ``D_in + 1`` it runs
+    1.5x faster than OpenBLAS's GEMM (30x faster for inner size 1), and for one
+    input column it rounds as the one-row lane's ``stacked @ x + offset``.
+    ``within(h)`` is the upper triangle of ``sum_i h_i Sigma_i^O``. The buffers
+    are reused by every block of one call (fresh pages are expensive here,
+    DESIGN.md numerical notes).
     """
 
     def __init__(self, terms: GMRTerms, size: int):
         self.matrix = np.concatenate(
             [terms.stacked, terms.stacked_offset[:, None]], axis=1
         )
+        d_out = terms.offset.shape[-1]
+        self._cond_upper = np.ascontiguousarray(
+            terms.cond_flat[:, _triangle(d_out)[0]].T
+        )
         self._x = np.empty(self.matrix.shape[1] * size)
         self._v = np.empty(self.matrix.shape[0] * size)
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
+    def lift(self, x: np.ndarray) -> np.ndarray:
+        """``stacked @ x.T + stacked_offset``, (K * D_in + K * D_out, B)."""
         b, d_in = x.shape
         lifted = self._x[: (d_in + 1) * b].reshape(d_in + 1, b)
         lifted[:d_in] = x.T
         lifted[d_in] = 1.0
         v = self._v[: self.matrix.shape[0] * b].reshape(-1, b)
-        return np.matmul(self.matrix, lifted, out=v)
+        return np.einsum("ri,ib->rb", self.matrix, lifted, out=v)
+
+    def within(self, h: np.ndarray) -> np.ndarray:
+        """Upper triangle of ``sum_i h_i Sigma_i^O`` in row order, (P, B)."""
+        return self._cond_upper @ h
 
 
 def _log_joint_and_means(
-    terms: GMRTerms, x: np.ndarray, affine: _Affine | None = None
+    terms: GMRTerms, x: np.ndarray, work: _BlockWork | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """``log pi_i + log N(x | mu_i^I, Sigma_i^I)`` (K, B), ``mu_i^O(x)`` (K, D_out, B).
 
@@ -306,15 +319,15 @@ def _log_joint_and_means(
     ----------
     terms : GMRTerms
     x : ndarray of shape (B, D_in)
-    affine : _Affine, optional
-        The product of shared terms, with buffers for blocks of at least B
-        queries; both results are then views of its buffer.
+    work : _BlockWork, optional
+        For shared terms, with buffers for blocks of at least B queries; both
+        results are then views of its buffer.
     """
     b, d_in = x.shape
     if not _per_query(terms):
         k, d_out = terms.offset.shape
         nw = k * d_in
-        v = (affine or _Affine(terms, b))(x)
+        v = (work or _BlockWork(terms, b)).lift(x)
         z = v[:nw]
         z *= z
         if d_in > 1:
@@ -399,14 +412,14 @@ def _weights(
     terms: GMRTerms,
     x: np.ndarray,
     with_marginal: bool = False,
-    affine: _Affine | None = None,
+    work: _BlockWork | None = None,
 ):
     """Normalized weights (K, B), log marginal (B,) or None, means (K, D_out, B).
 
     Callers silence overflow warnings (``np.errstate``): far queries overflow
     on purpose before the far-query branch takes them over.
     """
-    log_p, mu = _log_joint_and_means(terms, x, affine)
+    log_p, mu = _log_joint_and_means(terms, x, work)
     total, peak = exp_normalize_columns(log_p)  # log_p <- exp(log_p - peak)
     h = log_p
     h /= total
@@ -448,18 +461,12 @@ def total_covariance(
 ) -> np.ndarray:
     """Eq. 3.0.14 in centred form: ``within + sum_i h_i d_i d_i^T``.
 
-    With ``g_i = sqrt(h_i) d_i`` (in place of ``dev``), each row ``o`` of the
-    upper triangle, ``sum_i g_io g_ip`` for ``p >= o``, is one contraction over
-    the components batched over the queries (D_out calls); the lower triangle
-    is a copy, so the result is exactly symmetric.
-
     Parameters
     ----------
     h : ndarray of shape (K, B)
         Normalized weights.
     dev : ndarray of shape (K, D_out, B)
-        Deviations ``d_i = mu_i - mean`` of the component means from the mean;
-        overwritten.
+        Deviations ``d_i = mu_i - mean`` of the component means from the mean.
     within : ndarray of shape (D_out * D_out, B)
         ``sum_i h_i Sigma_i^O``, flattened (symmetric per query; its upper
         triangle is read).
@@ -469,30 +476,52 @@ def total_covariance(
     Returns
     -------
     ndarray of shape (B, D_out, D_out)
+        Exactly symmetric.
+    """
+    upper = within[_triangle(dev.shape[1])[0]]
+    _add_between(h, dev, upper)
+    return _symmetric(upper, out)
+
+
+def _add_between(h: np.ndarray, dev: np.ndarray, upper: np.ndarray) -> None:
+    """``upper += sum_i h_i d_i d_i^T`` on the upper triangle, in place.
+
+    Row ``o`` of the triangle, ``sum_i (h_i d_io) d_ip`` for ``p >= o``, is one
+    contraction over the components batched over the queries: D_out calls,
+    four times faster than one einsum over all D_out^2 entries for D_out = 3.
+
+    Parameters
+    ----------
+    h : ndarray of shape (K, B)
+    dev : ndarray of shape (K, D_out, B)
+    upper : ndarray of shape (D_out (D_out + 1) / 2, B)
+        Entries ``(o, p)``, ``p >= o``, in row order.
     """
     k, d_out, b = dev.shape
-    flat_upper, full = _triangle(d_out)
-    upper = within[flat_upper]  # rows of the triangle, contiguous over queries
-    dev *= np.sqrt(h)[:, None, :]
+    weighted = dev * h[:, None, :]
     part = np.empty((d_out, b))
     row = 0
     for o in range(d_out):
-        np.einsum("kb,kpb->pb", dev[:, o], dev[:, o:], out=part[: d_out - o])
+        np.einsum("kb,kpb->pb", weighted[:, o], dev[:, o:], out=part[: d_out - o])
         upper[row : row + d_out - o] += part[: d_out - o]
         row += d_out - o
+
+
+def _symmetric(upper: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """The (B, D, D) matrices of upper triangles (P, B); exactly symmetric."""
+    b = upper.shape[1]
+    d = int(math.isqrt(2 * len(upper)))
     if out is None:
-        out = np.empty((b, d_out, d_out))
-    out[...] = upper[full].T.reshape(b, d_out, d_out)
+        out = np.empty((b, d, d))
+    out[...] = upper[_triangle(d)[1]].T.reshape(b, d, d)
     return out
 
 
-def _within(terms: GMRTerms, h: np.ndarray) -> np.ndarray:
-    """``sum_i h_i Sigma_i^O`` flattened, (D_out * D_out, B)."""
-    cov = terms.cond_cov
-    k, d_out = cov.shape[-3], cov.shape[-1]
-    if terms.cond_flat is not None:
-        return terms.cond_flat.T @ h
-    return np.einsum("kb,bkq->qb", h, cov.reshape(-1, k, d_out * d_out))
+def _within_upper(terms: GMRTerms, h: np.ndarray) -> np.ndarray:
+    """Upper triangle of ``sum_i h_i Sigma_i^O`` (terms with a query axis), (P, B)."""
+    k, d_out = terms.cond_cov.shape[-3], terms.cond_cov.shape[-1]
+    flat = terms.cond_cov.reshape(-1, k, d_out * d_out)[..., _triangle(d_out)[0]]
+    return np.einsum("kb,bkq->qb", h, flat)
 
 
 def _check_finite(values: np.ndarray) -> None:
@@ -536,17 +565,20 @@ def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
     n, d_out = x.shape[0], terms.offset.shape[-1]
     mean = np.empty((n, d_out))
     cov = np.empty((n, d_out, d_out)) if return_cov else None
-    affine = None if _per_query(terms) else _Affine(terms, min(n, _BLOCK))
+    shared = not _per_query(terms)
+    work = _BlockWork(terms, min(n, _BLOCK)) if shared else None
     with np.errstate(over="ignore", invalid="ignore"):
         for start in range(0, n, _BLOCK):
             cols = slice(start, start + _BLOCK)
-            block = terms if not _per_query(terms) else _take(terms, cols)
-            h, _, mu = _weights(block, x[cols], affine=affine)
+            block = terms if shared else _take(terms, cols)
+            h, _, mu = _weights(block, x[cols], work=work)
             m = np.einsum("kb,kob->ob", h, mu)  # eq. 3.0.8
             mean[cols] = m.T
             if return_cov:
+                upper = work.within(h) if shared else _within_upper(block, h)
                 mu -= m  # the deviations, in place (mu is a work buffer)
-                total_covariance(h, mu, _within(block, h), out=cov[cols])
+                _add_between(h, mu, upper)  # eq. 3.0.14, centred
+                _symmetric(upper, out=cov[cols])
     _check_finite(mean)
     if return_cov:
         _check_finite(cov)
