@@ -70,6 +70,10 @@ FAR_MAHALANOBIS = 1e8
 # calls per block (about 40) are amortized over many queries.
 _BLOCK = 1024
 
+# Queries up to which the lift of a block is a GEMM: its call costs half an
+# einsum's, but above ~300 columns OpenBLAS's small-inner-size kernel is slower.
+_GEMM_COLUMNS = 256
+
 _HALF = float(np.sqrt(0.5))
 
 
@@ -272,15 +276,14 @@ def _per_query(terms: GMRTerms) -> bool:
 
 
 class _BlockWork:
-    """The products of shared terms for blocks of queries, and their buffers.
+    """The product of shared terms with blocks of queries, and its buffers.
 
     ``lift(x)`` is ``stacked @ x + stacked_offset`` in one product: the offsets
     are the last column of the matrix and the queries get a row of ones,
     giving every component's halved whitened input and mean (eq. 3.0.5,
-    3.0.3). The product is an einsum: with inner size ``D_in + 1`` it runs
-    1.5x faster than OpenBLAS's GEMM (30x faster for inner size 1), and for one
-    input column it rounds as the one-row lane's ``stacked @ x + offset``.
-    ``within(h)`` is the upper triangle of ``sum_i h_i Sigma_i^O``. The buffers
+    3.0.3). With inner size ``D_in + 1`` (OpenBLAS's GEMM is ~30x slower for
+    inner size 1) the product is a GEMM up to :data:`_GEMM_COLUMNS` queries
+    and an einsum above, where it runs 1.5x faster (measured). The buffers
     are reused by every block of one call (fresh pages are expensive here,
     DESIGN.md numerical notes).
     """
@@ -288,10 +291,6 @@ class _BlockWork:
     def __init__(self, terms: GMRTerms, size: int):
         self.matrix = np.concatenate(
             [terms.stacked, terms.stacked_offset[:, None]], axis=1
-        )
-        d_out = terms.offset.shape[-1]
-        self._cond_upper = np.ascontiguousarray(
-            terms.cond_flat[:, _triangle(d_out)[0]].T
         )
         self._x = np.empty(self.matrix.shape[1] * size)
         self._v = np.empty(self.matrix.shape[0] * size)
@@ -303,11 +302,9 @@ class _BlockWork:
         lifted[:d_in] = x.T
         lifted[d_in] = 1.0
         v = self._v[: self.matrix.shape[0] * b].reshape(-1, b)
+        if b <= _GEMM_COLUMNS:
+            return np.matmul(self.matrix, lifted, out=v)
         return np.einsum("ri,ib->rb", self.matrix, lifted, out=v)
-
-    def within(self, h: np.ndarray) -> np.ndarray:
-        """Upper triangle of ``sum_i h_i Sigma_i^O`` in row order, (P, B)."""
-        return self._cond_upper @ h
 
 
 def _log_joint_and_means(
@@ -447,13 +444,11 @@ def _take(terms: GMRTerms, idx: np.ndarray) -> GMRTerms:
 
 
 @functools.cache
-def _triangle(d: int) -> tuple[np.ndarray, np.ndarray]:
-    """Flat indices of the upper triangle of a (d, d) matrix in row order, and
-    for each flat entry of the full matrix its position in that triangle."""
-    rows, cols = np.triu_indices(d)
-    position = np.empty((d, d), dtype=np.intp)
-    position[rows, cols] = position[cols, rows] = np.arange(len(rows))
-    return rows * d + cols, position.ravel()
+def _mirror(d: int) -> np.ndarray:
+    """For each flat entry ``(i, j)`` of a (d, d) matrix, the flat index of
+    ``(min(i, j), max(i, j))``: gathering by it mirrors the upper triangle."""
+    i, j = np.indices((d, d))
+    return (np.minimum(i, j) * d + np.maximum(i, j)).ravel()
 
 
 def total_covariance(
@@ -478,50 +473,54 @@ def total_covariance(
     ndarray of shape (B, D_out, D_out)
         Exactly symmetric.
     """
-    upper = within[_triangle(dev.shape[1])[0]]
-    _add_between(h, dev, upper)
-    return _symmetric(upper, out)
+    total = within.copy()
+    _add_between(h, dev, total)
+    return _symmetric(total, out)
 
 
-def _add_between(h: np.ndarray, dev: np.ndarray, upper: np.ndarray) -> None:
-    """``upper += sum_i h_i d_i d_i^T`` on the upper triangle, in place.
+def _add_between(h: np.ndarray, dev: np.ndarray, total: np.ndarray) -> None:
+    """``total += sum_i h_i d_i d_i^T`` on the upper triangle, in place.
 
     Row ``o`` of the triangle, ``sum_i (h_i d_io) d_ip`` for ``p >= o``, is one
-    contraction over the components batched over the queries: D_out calls,
-    four times faster than one einsum over all D_out^2 entries for D_out = 3.
+    contraction over the components batched over the queries (D_out calls,
+    four times faster than one einsum over all D_out^2 entries for D_out = 3);
+    its entries are contiguous rows of the flattened matrix.
 
     Parameters
     ----------
     h : ndarray of shape (K, B)
     dev : ndarray of shape (K, D_out, B)
-    upper : ndarray of shape (D_out (D_out + 1) / 2, B)
-        Entries ``(o, p)``, ``p >= o``, in row order.
+    total : ndarray of shape (D_out * D_out, B)
+        Flattened matrices; the entries below the diagonal are not touched.
     """
     k, d_out, b = dev.shape
     weighted = dev * h[:, None, :]
     part = np.empty((d_out, b))
-    row = 0
     for o in range(d_out):
         np.einsum("kb,kpb->pb", weighted[:, o], dev[:, o:], out=part[: d_out - o])
-        upper[row : row + d_out - o] += part[: d_out - o]
-        row += d_out - o
+        total[o * d_out + o : (o + 1) * d_out] += part[: d_out - o]
 
 
-def _symmetric(upper: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """The (B, D, D) matrices of upper triangles (P, B); exactly symmetric."""
-    b = upper.shape[1]
-    d = int(math.isqrt(2 * len(upper)))
+def _symmetric(total: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """(B, D, D) matrices from the upper triangles of flattened ones (D * D, B).
+
+    The lower triangle is a copy of the upper: exactly symmetric.
+    """
+    b = total.shape[1]
+    d = math.isqrt(len(total))
     if out is None:
         out = np.empty((b, d, d))
-    out[...] = upper[_triangle(d)[1]].T.reshape(b, d, d)
+    out[...] = total[_mirror(d)].T.reshape(b, d, d)
     return out
 
 
-def _within_upper(terms: GMRTerms, h: np.ndarray) -> np.ndarray:
-    """Upper triangle of ``sum_i h_i Sigma_i^O`` (terms with a query axis), (P, B)."""
-    k, d_out = terms.cond_cov.shape[-3], terms.cond_cov.shape[-1]
-    flat = terms.cond_cov.reshape(-1, k, d_out * d_out)[..., _triangle(d_out)[0]]
-    return np.einsum("kb,bkq->qb", h, flat)
+def _within(terms: GMRTerms, h: np.ndarray) -> np.ndarray:
+    """``sum_i h_i Sigma_i^O`` flattened, (D_out * D_out, B)."""
+    cov = terms.cond_cov
+    k, d_out = cov.shape[-3], cov.shape[-1]
+    if terms.cond_flat is not None:
+        return terms.cond_flat.T @ h
+    return np.einsum("kb,bkq->qb", h, cov.reshape(-1, k, d_out * d_out))
 
 
 def _check_finite(values: np.ndarray) -> None:
@@ -575,10 +574,10 @@ def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
             m = np.einsum("kb,kob->ob", h, mu)  # eq. 3.0.8
             mean[cols] = m.T
             if return_cov:
-                upper = work.within(h) if shared else _within_upper(block, h)
+                total = _within(block, h)
                 mu -= m  # the deviations, in place (mu is a work buffer)
-                _add_between(h, mu, upper)  # eq. 3.0.14, centred
-                _symmetric(upper, out=cov[cols])
+                _add_between(h, mu, total)  # eq. 3.0.14, centred
+                _symmetric(total, out=cov[cols])
     _check_finite(mean)
     if return_cov:
         _check_finite(cov)
