@@ -285,3 +285,37 @@ def test_wrapped_gmr_refuses_what_overflows_instead_of_averaging():
             model.predict(lane)
         with pytest.raises(ValueError, match="too far"):
             model.predict_proba(lane)
+
+
+def test_total_covariance_is_the_centred_law_and_exactly_symmetric():
+    # The pieces the wrapped model calls: within + sum_i h_i d_i d_i^T against
+    # a direct einsum, lower triangle a copy of the upper, inputs untouched.
+    rng = np.random.default_rng(11)
+    for k, d, b in ((1, 1, 3), (4, 3, 7), (6, 5, 300)):
+        h = rng.uniform(size=(k, b))
+        h /= h.sum(axis=0)
+        dev = rng.normal(size=(k, d, b)) * 10.0 ** rng.integers(-3, 4, size=(1, d, 1))
+        a = rng.normal(size=(b, d, d))
+        within = (a @ np.swapaxes(a, 1, 2)).reshape(b, d * d).T.copy()
+        kept = within.copy(), dev.copy()
+        got = _gmr.total_covariance(h, dev, within)
+        want = within.T.reshape(b, d, d) + np.einsum("kb,kib,kjb->bij", h, dev, dev)
+        scale = np.abs(want).max(axis=(1, 2))[:, None, None]
+        np.testing.assert_allclose(got / scale, want / scale, rtol=1e-13, atol=1e-14)
+        np.testing.assert_array_equal(got, np.swapaxes(got, 1, 2))
+        np.testing.assert_array_equal(within, kept[0])
+        np.testing.assert_array_equal(dev, kept[1])
+
+
+@pytest.mark.parametrize("n", [2, 200, 1224, 1500])
+def test_blocks_of_every_size_match_the_one_row_lane(n):
+    # Block sizes on both sides of the lift's GEMM/einsum switch and a partial
+    # last block: each query as the one-row lane computes it.
+    model = _scaled_model(1.0)
+    x = np.linspace(-3.0, 3.0, n)[:, None]
+    mean, cov = model.predict(x, return_cov=True)
+    for i in np.unique(np.linspace(0, n - 1, 9).astype(int)):
+        m1, c1 = model.predict(x[i : i + 1], return_cov=True)
+        np.testing.assert_allclose(mean[i], m1[0], rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(cov[i], c1[0], rtol=1e-12, atol=1e-14)
+        np.testing.assert_array_equal(cov[i], cov[i].T)
