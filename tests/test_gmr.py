@@ -197,10 +197,11 @@ def test_batch_moments_of_a_thin_tube_far_from_the_origin():
         np.testing.assert_allclose(cov[n], want, rtol=1e-8)
 
 
-def test_batch_blocks_match_the_conditional_mixture(trajectory_model):
-    # One input (broadcast product) and two inputs (matrix product), over
-    # several blocks of queries, against the moments of condition()'s
+def test_batch_blocks_match_the_conditional_mixture(trajectory_model, monkeypatch):
+    # One input and two inputs, over several blocks of queries (1024 for the
+    # first model: K = 6, 1 + 3 columns), against the moments of condition()'s
     # conditional mixture computed here.
+    monkeypatch.setattr(_gmr, "_BLOCK_ELEMENTS", 24 * 1024)
     gmm = trajectory_model
     x = np.linspace(-0.3, 1.3, 2500)[:, None]  # several blocks
     mean, cov = gmm.predict(x, return_cov=True)

@@ -66,9 +66,11 @@ __all__ = [
 # other component is then more than 1e4 standard deviations away as well.
 FAR_MAHALANOBIS = 1e8
 
-# Queries per block: the temporaries of a block stay in cache, and the numpy
-# calls per block (about 40) are amortized over many queries.
-_BLOCK = 1024
+# Elements of a block's lifted inputs and means, (K D_in + K D_out) x block:
+# 2**16 (512 KiB) keeps a block's temporaries in the L2 cache while amortizing
+# the ~30 numpy calls per block (K = 10, D = 4: 1638 queries per block,
+# measured 8% faster than 1024 and than 3276).
+_BLOCK_ELEMENTS = 2**16
 
 # Queries up to which the lift of a block is a GEMM: its call costs half an
 # einsum's, but above ~300 columns OpenBLAS's small-inner-size kernel is slower.
@@ -560,15 +562,16 @@ def moments(
 
 
 def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
-    """:func:`moments` by blocks of :data:`_BLOCK` queries (temporaries in cache)."""
-    n, d_out = x.shape[0], terms.offset.shape[-1]
+    """:func:`moments` by blocks of queries (:data:`_BLOCK_ELEMENTS`)."""
+    (n, d_in), (k, d_out) = x.shape, terms.offset.shape[-2:]
+    size = max(_GEMM_COLUMNS, _BLOCK_ELEMENTS // (k * (d_in + d_out)))
     mean = np.empty((n, d_out))
     cov = np.empty((n, d_out, d_out)) if return_cov else None
     shared = not _per_query(terms)
-    work = _BlockWork(terms, min(n, _BLOCK)) if shared else None
+    work = _BlockWork(terms, min(n, size)) if shared else None
     with np.errstate(over="ignore", invalid="ignore"):
-        for start in range(0, n, _BLOCK):
-            cols = slice(start, start + _BLOCK)
+        for start in range(0, n, size):
+            cols = slice(start, start + size)
             block = terms if shared else _take(terms, cols)
             h, _, mu = _weights(block, x[cols], work=work)
             m = np.einsum("kb,kob->ob", h, mu)  # eq. 3.0.8
