@@ -15,7 +15,9 @@ and the ratio of the medians next to the goal:
    The log-likelihoods after M2 iterations must agree. Goal: >= 4x.
 2. ``score_samples`` on 100,000 x 4 with the fitted K=10 model. Goal: >= 4x.
 3. GMR mean and covariance for 10,000 queries (1 input, 3 outputs, K=10) against
-   ``gmr``'s means-only ``GMM.predict`` on the same model. Goal: >= 4x.
+   ``gmr``'s means-only ``GMM.predict`` on the same model. Goal: >= 4x. With
+   ``--before``, also the CPU time of the calling thread (BLAS limited to it),
+   which a loaded machine's preemptions do not inflate.
 4. One query (a (1, 1) float64 ndarray) of ``predict(..., return_cov=True)``,
    microseconds per call, and ``gmr``'s per-query time. Goal: <= 20 us.
 5. The online goal of issue 9, as a ratio to an anchor timed in the same run:
@@ -36,6 +38,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import sys
+import time
 import warnings
 
 import numpy as np
@@ -208,6 +211,33 @@ def bench_gmr(ours, theirs, repeat, old=None, n_queries=10_000):
         f"{mean_diff:.1e}; max |cov diff| on {len(picks)} queries {cov_diff:.1e}"
     )
     before_line(times, "ours (mean+cov)")
+    if old is not None:
+        # On a loaded machine the call after gmr's (two BLAS threads, ~0.1 s)
+        # is often preempted for a time slice; the CPU time of this thread,
+        # with BLAS on this thread only, is not.
+        with threadpool_limits(1, user_api="blas"):
+            cpu = cpu_interleaved(
+                {"ours": fns["ours (mean+cov)"], "before": fns["before"]},
+                repeat=3 * repeat,
+            )
+        print(
+            f"   CPU time, one BLAS thread: ours {spread(cpu['ours'])}, before "
+            f"{spread(cpu['before'])}"
+        )
+        before_line(cpu)
+
+
+def cpu_interleaved(fns, repeat):
+    """Like ``_timing.interleaved``, in CPU seconds of the calling thread."""
+    for fn in fns.values():
+        fn()
+    times = {name: [] for name in fns}
+    for _ in range(repeat):
+        for name, fn in fns.items():
+            start = time.thread_time()
+            fn()
+            times[name].append(time.thread_time() - start)
+    return times
 
 
 def bench_online(ours, theirs, anchor, repeat, old=None):
