@@ -67,9 +67,9 @@ __all__ = [
 FAR_MAHALANOBIS = 1e8
 
 # Elements of a block's lifted inputs and means, (K D_in + K D_out) x block:
-# 2**16 (512 KiB) keeps a block's temporaries in the L2 cache while amortizing
-# the ~30 numpy calls per block (K = 10, D = 4: 1638 queries per block,
-# measured 8% faster than 1024 and than 3276).
+# 2**16 (512 KiB) keeps a block's temporaries near the L2 cache while
+# amortizing the ~30 numpy calls per block (K = 10, D = 1 + 3: 1638 queries,
+# measured 13-15% less CPU than 1024 and less than 2048-2560).
 _BLOCK_ELEMENTS = 2**16
 
 # Queries up to which the lift of a block is a GEMM: its call costs half an
@@ -485,8 +485,8 @@ def _add_between(h: np.ndarray, dev: np.ndarray, total: np.ndarray) -> None:
 
     Row ``o`` of the triangle, ``sum_i (h_i d_io) d_ip`` for ``p >= o``, is one
     contraction over the components batched over the queries (D_out calls,
-    four times faster than one einsum over all D_out^2 entries for D_out = 3);
-    its entries are contiguous rows of the flattened matrix.
+    half the time of one einsum over all D_out^2 entries for D_out = 3); its
+    entries are contiguous rows of the flattened matrix.
 
     Parameters
     ----------
