@@ -39,6 +39,7 @@ mixtures row by row.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -65,9 +66,15 @@ __all__ = [
 # other component is then more than 1e4 standard deviations away as well.
 FAR_MAHALANOBIS = 1e8
 
-# Queries per block: the temporaries of a block stay in cache, and the numpy
-# calls per block (about 40) are amortized over many queries.
-_BLOCK = 1024
+# Elements of a block's lifted inputs and means, (K D_in + K D_out) x block:
+# 2**16 (512 KiB) keeps a block's temporaries near the L2 cache while
+# amortizing the ~30 numpy calls per block (K = 10, D = 1 + 3: 1638 queries,
+# measured 13-15% less CPU than 1024 and less than 2048-2560).
+_BLOCK_ELEMENTS = 2**16
+
+# Queries up to which the lift of a block is a GEMM: its call costs half an
+# einsum's, but above ~300 columns OpenBLAS's small-inner-size kernel is slower.
+_GEMM_COLUMNS = 256
 
 _HALF = float(np.sqrt(0.5))
 
@@ -270,8 +277,40 @@ def _per_query(terms: GMRTerms) -> bool:
     return terms.mean_in.ndim == 3
 
 
+class _BlockWork:
+    """The product of shared terms with blocks of queries, and its buffers.
+
+    ``lift(x)`` is ``stacked @ x + stacked_offset`` in one product: the offsets
+    are the last column of the matrix and the queries get a row of ones,
+    giving every component's halved whitened input and mean (eq. 3.0.5,
+    3.0.3). With inner size ``D_in + 1`` (OpenBLAS's GEMM is ~30x slower for
+    inner size 1) the product is a GEMM up to :data:`_GEMM_COLUMNS` queries
+    and an einsum above, where it runs 1.5x faster (measured). The buffers
+    are reused by every block of one call (fresh pages are expensive here,
+    DESIGN.md numerical notes).
+    """
+
+    def __init__(self, terms: GMRTerms, size: int):
+        self.matrix = np.concatenate(
+            [terms.stacked, terms.stacked_offset[:, None]], axis=1
+        )
+        self._x = np.empty(self.matrix.shape[1] * size)
+        self._v = np.empty(self.matrix.shape[0] * size)
+
+    def lift(self, x: np.ndarray) -> np.ndarray:
+        """``stacked @ x.T + stacked_offset``, (K * D_in + K * D_out, B)."""
+        b, d_in = x.shape
+        lifted = self._x[: (d_in + 1) * b].reshape(d_in + 1, b)
+        lifted[:d_in] = x.T
+        lifted[d_in] = 1.0
+        v = self._v[: self.matrix.shape[0] * b].reshape(-1, b)
+        if b <= _GEMM_COLUMNS:
+            return np.matmul(self.matrix, lifted, out=v)
+        return np.einsum("ri,ib->rb", self.matrix, lifted, out=v)
+
+
 def _log_joint_and_means(
-    terms: GMRTerms, x: np.ndarray
+    terms: GMRTerms, x: np.ndarray, work: _BlockWork | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """``log pi_i + log N(x | mu_i^I, Sigma_i^I)`` (K, B), ``mu_i^O(x)`` (K, D_out, B).
 
@@ -279,21 +318,20 @@ def _log_joint_and_means(
     ----------
     terms : GMRTerms
     x : ndarray of shape (B, D_in)
+    work : _BlockWork, optional
+        For shared terms, with buffers for blocks of at least B queries; both
+        results are then views of its buffer.
     """
     b, d_in = x.shape
     if not _per_query(terms):
         k, d_out = terms.offset.shape
         nw = k * d_in
-        # eq. 3.0.5 (halved whitened inputs) and 3.0.3 in one product; with one
-        # input column a broadcast product (BLAS is ~30x slower for inner size 1).
-        v = terms.stacked * x.T if d_in == 1 else terms.stacked @ x.T
-        v += terms.stacked_offset[:, None]
+        v = (work or _BlockWork(terms, b)).lift(x)
         z = v[:nw]
         z *= z
-        if d_in == 1:
-            log_p = terms.log_const[:, None] - z
-        else:
-            log_p = terms.log_const[:, None] - z.reshape(k, d_in, b).sum(axis=1)
+        if d_in > 1:
+            z = z.reshape(k, d_in, b).sum(axis=1)
+        log_p = np.subtract(terms.log_const[:, None], z, out=z)
         return log_p, v[nw:].reshape(k, d_out, b)
     diff = x[:, None, :] - terms.mean_in  # (B, K, D_in)
     z = (terms.inv_chol_in @ diff[..., None])[..., 0]
@@ -369,13 +407,18 @@ def normalize(log_joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return log_joint, np.log(total) + peak
 
 
-def _weights(terms: GMRTerms, x: np.ndarray, with_marginal: bool = False):
+def _weights(
+    terms: GMRTerms,
+    x: np.ndarray,
+    with_marginal: bool = False,
+    work: _BlockWork | None = None,
+):
     """Normalized weights (K, B), log marginal (B,) or None, means (K, D_out, B).
 
     Callers silence overflow warnings (``np.errstate``): far queries overflow
     on purpose before the far-query branch takes them over.
     """
-    log_p, mu = _log_joint_and_means(terms, x)
+    log_p, mu = _log_joint_and_means(terms, x, work)
     total, peak = exp_normalize_columns(log_p)  # log_p <- exp(log_p - peak)
     h = log_p
     h /= total
@@ -402,16 +445,18 @@ def _take(terms: GMRTerms, idx: np.ndarray) -> GMRTerms:
     return GMRTerms(*(f if f is None or np.ndim(f) == 0 else f[idx] for f in terms))
 
 
+@functools.cache
+def _mirror(d: int) -> np.ndarray:
+    """For each flat entry ``(i, j)`` of a (d, d) matrix, the flat index of
+    ``(min(i, j), max(i, j))``: gathering by it mirrors the upper triangle."""
+    i, j = np.indices((d, d))
+    return (np.minimum(i, j) * d + np.maximum(i, j)).ravel()
+
+
 def total_covariance(
     h: np.ndarray, dev: np.ndarray, within: np.ndarray, out: np.ndarray | None = None
 ) -> np.ndarray:
     """Eq. 3.0.14 in centred form: ``within + sum_i h_i d_i d_i^T``.
-
-    One weighted sum over the components per entry of the upper triangle (a
-    loop over the D_out (D_out + 1) / 2 entries, each batched over components
-    and queries: four times faster than one einsum over all entries for
-    D_out = 3); the lower triangle is a copy, so the result is exactly
-    symmetric.
 
     Parameters
     ----------
@@ -420,27 +465,54 @@ def total_covariance(
     dev : ndarray of shape (K, D_out, B)
         Deviations ``d_i = mu_i - mean`` of the component means from the mean.
     within : ndarray of shape (D_out * D_out, B)
-        ``sum_i h_i Sigma_i^O``, flattened (symmetric per query).
+        ``sum_i h_i Sigma_i^O``, flattened (symmetric per query; its upper
+        triangle is read).
     out : ndarray of shape (B, D_out, D_out), optional
         Where to write the result.
 
     Returns
     -------
     ndarray of shape (B, D_out, D_out)
+        Exactly symmetric.
+    """
+    total = within.copy()
+    _add_between(h, dev, total)
+    return _symmetric(total, out)
+
+
+def _add_between(h: np.ndarray, dev: np.ndarray, total: np.ndarray) -> None:
+    """``total += sum_i h_i d_i d_i^T`` on the upper triangle, in place.
+
+    Row ``o`` of the triangle, ``sum_i (h_i d_io) d_ip`` for ``p >= o``, is one
+    contraction over the components batched over the queries (D_out calls,
+    half the time of one einsum over all D_out^2 entries for D_out = 3); its
+    entries are contiguous rows of the flattened matrix.
+
+    Parameters
+    ----------
+    h : ndarray of shape (K, B)
+    dev : ndarray of shape (K, D_out, B)
+    total : ndarray of shape (D_out * D_out, B)
+        Flattened matrices; the entries below the diagonal are not touched.
     """
     k, d_out, b = dev.shape
-    hd = dev * h[:, None, :]
-    upper = np.empty((d_out, d_out, b))  # entries contiguous over the queries
-    for i in range(d_out):
-        for j in range(i, d_out):
-            np.einsum("kb,kb->b", hd[:, i], dev[:, j], out=upper[i, j])
-            if j != i:
-                upper[j, i] = upper[i, j]
-    flat = upper.reshape(d_out * d_out, b)
-    flat += within
+    weighted = dev * h[:, None, :]
+    part = np.empty((d_out, b))
+    for o in range(d_out):
+        np.einsum("kb,kpb->pb", weighted[:, o], dev[:, o:], out=part[: d_out - o])
+        total[o * d_out + o : (o + 1) * d_out] += part[: d_out - o]
+
+
+def _symmetric(total: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """(B, D, D) matrices from the upper triangles of flattened ones (D * D, B).
+
+    The lower triangle is a copy of the upper: exactly symmetric.
+    """
+    b = total.shape[1]
+    d = math.isqrt(len(total))
     if out is None:
-        return np.ascontiguousarray(flat.T).reshape(b, d_out, d_out)
-    out[...] = flat.T.reshape(b, d_out, d_out)
+        out = np.empty((b, d, d))
+    out[...] = total[_mirror(d)].T.reshape(b, d, d)
     return out
 
 
@@ -490,20 +562,25 @@ def moments(
 
 
 def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
-    """:func:`moments` by blocks of :data:`_BLOCK` queries (temporaries in cache)."""
-    n, d_out = x.shape[0], terms.offset.shape[-1]
+    """:func:`moments` by blocks of queries (:data:`_BLOCK_ELEMENTS`)."""
+    (n, d_in), (k, d_out) = x.shape, terms.offset.shape[-2:]
+    size = max(_GEMM_COLUMNS, _BLOCK_ELEMENTS // (k * (d_in + d_out)))
     mean = np.empty((n, d_out))
     cov = np.empty((n, d_out, d_out)) if return_cov else None
+    shared = not _per_query(terms)
+    work = _BlockWork(terms, min(n, size)) if shared else None
     with np.errstate(over="ignore", invalid="ignore"):
-        for start in range(0, n, _BLOCK):
-            cols = slice(start, start + _BLOCK)
-            block = terms if not _per_query(terms) else _take(terms, cols)
-            h, _, mu = _weights(block, x[cols])
+        for start in range(0, n, size):
+            cols = slice(start, start + size)
+            block = terms if shared else _take(terms, cols)
+            h, _, mu = _weights(block, x[cols], work=work)
             m = np.einsum("kb,kob->ob", h, mu)  # eq. 3.0.8
             mean[cols] = m.T
             if return_cov:
-                mu -= m  # the deviations, in place (mu is a fresh temporary)
-                total_covariance(h, mu, _within(block, h), out=cov[cols])
+                total = _within(block, h)
+                mu -= m  # the deviations, in place (mu is a work buffer)
+                _add_between(h, mu, total)  # eq. 3.0.14, centred
+                _symmetric(total, out=cov[cols])
     _check_finite(mean)
     if return_cov:
         _check_finite(cov)
@@ -528,11 +605,10 @@ def _moments_row(terms: GMRTerms, x: np.ndarray):
     v += terms.stacked_offset
     z = v[:nw]
     z *= z
-    if nw == k:  # one input column
-        log_p = terms.log_const - z
-    else:
-        log_p = terms.log_const - z.reshape(k, -1).sum(axis=1)
-    peak = log_p.max()
+    if nw > k:  # several input columns
+        z = z.reshape(k, -1).sum(axis=1)
+    log_p = np.subtract(terms.log_const, z, out=z)
+    peak = max(log_p.tolist())  # K Python floats: cheaper than a reduction
     # As in _weights: a far query (or an overflowed one) takes the block path.
     if not peak > terms.far_floor:
         return _moments_blocks(terms, x[None], True)
@@ -542,7 +618,7 @@ def _moments_row(terms: GMRTerms, x: np.ndarray):
     dev = mu - mean
     cov = (h @ terms.cond_flat).reshape(d_out, d_out)
     cov += (dev.T * h) @ dev  # eq. 3.0.14, centred; finite below row_bound
-    cov += cov.T  # exactly symmetric, as the gains' bitwise symmetry test wants
+    cov = cov + cov.T  # exactly symmetric, as the gains' bitwise symmetry test wants
     cov *= 0.5
     return mean[None], cov[None]
 
