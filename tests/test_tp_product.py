@@ -123,7 +123,11 @@ def test_product_module_is_transform_then_product(task):
     the densities in information form (numpy's inverse)."""
     _, tp = task
     frames = _frames()
-    sit = _tp_product.situation(tp.weights_, tp.means_, tp.covariances_, frames)
+    model = _tp_product.frame_model(
+        tp.weights_, tp.means_, tp.precisions_cholesky_, tp.n_features_in_
+    )
+    sit = _tp_product.situation(model, frames, np.linalg.inv(frames))
+    covariances = sit.covariances()
     for k in range(tp.n_components):
         info, prec = np.zeros(3), np.zeros((3, 3))
         for j in range(2):
@@ -134,7 +138,7 @@ def test_product_module_is_transform_then_product(task):
             prec += lam
             info += lam @ (m @ tp.means_[k, j] + off)
         cov = np.linalg.inv(prec)
-        np.testing.assert_allclose(sit.covariances[k], cov, rtol=1e-12, atol=0)
+        np.testing.assert_allclose(covariances[k], cov, rtol=1e-12, atol=0)
         np.testing.assert_allclose(sit.global_means()[k], cov @ info, rtol=1e-12)
     np.testing.assert_array_equal(sit.reference, frames[0, :2, 2])
 

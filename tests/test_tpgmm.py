@@ -378,18 +378,22 @@ def test_defensive_errors_of_both_lanes(fitted):
     """What cannot be computed is refused by both lanes, never NaN: frames that
     scale the covariances beyond the float range (the frames check itself takes
     scales up to ~1e153, so the model's covariances are scaled in a copy), and
-    a model whose weights are not finite."""
+    a model whose weights are not finite. Prediction reads the state derived
+    after fit (``_after_fit``), so the copies are refreshed with it."""
     t = np.linspace(0, 1, 3)[:, None]
     for n in (1, 3):
         for scale in (1e150, 1e-150):
             big = copy.deepcopy(fitted)
-            big.covariances_ = fitted.covariances_ * scale**0.08
+            big._set_covariances(fitted.covariances_ * scale**0.08)
+            big._after_fit()
             frames = _situation()
             frames[:, :2, :2] *= scale
             with pytest.raises(ValueError, match="frames: the transformed frame"):
                 big.transform(t[:n], frames)
         broken = copy.deepcopy(fitted)
         broken.weights_ = np.full_like(broken.weights_, np.nan)
+        with np.errstate(invalid="ignore"):
+            broken._after_fit()
         with (
             np.errstate(invalid="ignore"),
             # Raised by TPGMM's check of the result or by the GMR kernel itself.

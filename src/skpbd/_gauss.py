@@ -28,6 +28,7 @@ __all__ = [
     "cholesky_with_inverse",
     "condition",
     "eigenvalue_floor",
+    "information_factor",
     "inv_cholesky",
     "log_det_from_cholesky",
     "log_pdf",
@@ -36,6 +37,7 @@ __all__ = [
     "regression",
     "symmetrize",
     "tikhonov",
+    "whitening_map",
 ]
 
 
@@ -283,6 +285,110 @@ def condition(
     return cond_mean, cond_cov
 
 
+def whitening_map(mean: np.ndarray, inv_chol: np.ndarray) -> np.ndarray:
+    """The affine map ``[L^{-1}, -L^{-1} mu]`` that whitens ``N(mu, L L^T)``.
+
+    ``z = W [x; 1] = L^{-1} (x - mu)`` is standard normal: ``W`` is the Gaussian
+    in square-root information form (precision ``W_x^T W_x``). Pushed through a
+    homogeneous map ``[x; 1] -> G [x; 1]`` the Gaussian's whitening map is
+    ``W G^{-1}`` (eq. 6.0.5), and the whitening maps of several Gaussians
+    stacked along the rows are their product (eq. 6.0.6), factorized by
+    :func:`information_factor`.
+
+    Parameters
+    ----------
+    mean : ndarray of shape (..., D)
+    inv_chol : ndarray of shape (..., D, D)
+        ``L^{-1}`` where ``Sigma = L L^T`` (any ``R`` with ``R^T R =
+        Sigma^{-1}`` will do).
+
+    Returns
+    -------
+    ndarray of shape (..., D, D + 1)
+    """
+    d = mean.shape[-1]
+    lead = np.broadcast_shapes(mean.shape[:-1], inv_chol.shape[:-2])
+    out = np.empty(lead + (d, d + 1))
+    out[..., :d] = inv_chol
+    np.matmul(inv_chol, -mean[..., None], out=out[..., d:])
+    return out
+
+
+# Square-root factors up to this magnitude are representable: their squares,
+# the precisions and covariances, stay below ~1e300.
+_ROOT_LIMIT = 1e150
+
+
+def information_factor(
+    rows: np.ndarray, *, name: str = "product of Gaussians"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cholesky factor of the Gaussian whose whitening map is ``rows`` (eq. 6.0.6).
+
+    ``rows`` are the stacked whitening maps of one or more Gaussians
+    (:func:`whitening_map`): the exponent of their product is ``|B [g; 1]|^2 =
+    [g; 1]^T B^T B [g; 1]``, and ``B^T B = [[Lambda, -xi], [-xi^T, rho]]``
+    holds the summed precision ``Lambda`` and information ``xi = Lambda mu`` of
+    the product. One LAPACK call factorizes it augmented by the rows ``[I_D,
+    0]`` (the comment above :func:`cholesky_with_inverse`): the factor then
+    holds ``L`` (``Lambda = L L^T``), the whitened mean ``L^T mu`` (negated, in
+    its row ``D``: ``L s = -xi``) and ``L^{-T}`` (its last ``D`` rows).
+    ``rho`` is doubled and raised by one first, which keeps its pivot positive
+    whatever the rounding and changes none of these.
+
+    Parameters
+    ----------
+    rows : ndarray of shape (..., R, D + 1)
+        ``R >= D`` stacked rows ``[B_x, b]``.
+    name : str, default="product of Gaussians"
+        Name used in error messages.
+
+    Returns
+    -------
+    chol : ndarray of shape (..., D, D)
+        Lower triangular ``L`` with ``L L^T = Lambda`` (a view).
+    white_mean : ndarray of shape (..., D)
+        ``L^T mu``, ``mu`` the product's mean.
+    inv_chol_t : ndarray of shape (..., D, D)
+        ``L^{-T}``, upper triangular (a view): the product's covariance is
+        ``L^{-T} L^{-1}``, its mean ``L^{-T} white_mean``.
+
+    Raises
+    ------
+    ValueError
+        If the product is not positive definite or its factors are not
+        representable (entries beyond about 1e150, whose squares overflow).
+    """
+    d = rows.shape[-1] - 1
+    template = _augmented_template(d + 1, d)
+    aug = np.empty(rows.shape[:-2] + template.shape)
+    aug[...] = template
+    np.matmul(rows.mT, rows, out=aug[..., : d + 1, : d + 1])
+    corner = aug[..., d, d]
+    corner *= 2.0
+    corner += 1.0
+    try:
+        factor = np.linalg.cholesky(aug)
+    except np.linalg.LinAlgError:
+        factor = None
+    # Every entry of a representable factor is below _ROOT_LIMIT (the augmented
+    # block's are ~1e100): one dot product tests them all, NaN included.
+    if factor is not None and np.vdot(factor, factor) < _ROOT_LIMIT**2:
+        return factor[..., :d, :d], -factor[..., d, :d], factor[..., d + 1 :, :d]
+    # A failed or doubtful factorization: the precise error, or the same
+    # factors from separate calls (the augmented rows fail for covariances
+    # beyond _AUGMENT_SCALE).
+    chol = cholesky(aug[..., :d, :d], name=name)
+    inv_chol = inv_cholesky(chol)
+    white = -(inv_chol @ aug[..., :d, d, None])[..., 0]
+    for part in (chol, white, inv_chol):
+        if not np.abs(part).max() < _ROOT_LIMIT:
+            raise ValueError(
+                f"{name}: its precision or covariance is not representable in "
+                "floating point (square-root factors beyond 1e150)."
+            )
+    return chol, white, inv_chol.mT
+
+
 def product(
     means: np.ndarray, covs: np.ndarray, axis: int = -3
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -290,7 +396,8 @@ def product(
 
     ``Sigma = (sum_p Sigma_p^{-1})^{-1}``, ``mu = Sigma sum_p Sigma_p^{-1} mu_p``;
     the result is the (normalized) Gaussian proportional to the product of the
-    densities.
+    densities: the factors' whitening maps stacked, then
+    :func:`information_factor`.
 
     Parameters
     ----------
@@ -307,17 +414,14 @@ def product(
     """
     means = np.asarray(means, dtype=float)
     covs = np.asarray(covs, dtype=float)
-    mean_axis = axis + 1 if axis < 0 else axis
-    # Each factor's precision Sigma_p^{-1} = U U^T from U = L^{-T}, and the
-    # summed precision's factor, each from one LAPACK call.
     _, inv_t, _ = cholesky_with_inverse(covs, name="factor covariance")
-    precisions = inv_t @ np.swapaxes(inv_t, -1, -2)
-    prec_sum = precisions.sum(axis=axis)
-    info = np.einsum("...ij,...j->...i", precisions, means).sum(axis=mean_axis)
-    _, inv_sum_t, _ = cholesky_with_inverse(prec_sum, name="summed precision")
-    cov = inv_sum_t @ np.swapaxes(inv_sum_t, -1, -2)
-    mean = np.einsum("...ij,...j->...i", cov, info)
-    return mean, cov
+    maps = whitening_map(means, np.swapaxes(inv_t, -1, -2))  # (..., P, ..., D, D+1)
+    maps = np.moveaxis(maps, axis, -3)
+    d = means.shape[-1]
+    stacked = maps.reshape(maps.shape[:-3] + (-1, d + 1))
+    _, white, inv_t = information_factor(stacked, name="summed precision")
+    mean = (inv_t @ white[..., None])[..., 0]
+    return mean, inv_t @ np.swapaxes(inv_t, -1, -2)
 
 
 def affine(

@@ -55,6 +55,7 @@ __all__ = [
     "moments",
     "normalize",
     "precompute",
+    "precompute_information",
     "precompute_precision",
     "total_covariance",
 ]
@@ -126,49 +127,64 @@ class GMRTerms(NamedTuple):
     cond_flat: np.ndarray | None = None
 
 
-def _terms(weights, mean_in, whiten, log_det_in, slope, offset, cond_cov) -> GMRTerms:
-    """:class:`GMRTerms` with the derived fields filled in."""
+def _log_weights(weights: np.ndarray) -> np.ndarray:
+    """``log pi_i`` (``-inf`` for a zero weight, without a warning)."""
     with np.errstate(divide="ignore"):
-        log_weights = np.log(weights)
+        return np.log(weights)
+
+
+def _terms(
+    log_weights, mean_in, whiten, log_det_in, slope, offset, cond_cov, white_mean=None
+) -> GMRTerms:
+    """:class:`GMRTerms` with the derived fields filled in (``white_mean``, the
+    whitened input means ``W_i mu_i^I``, when the builder has them)."""
     d_in = mean_in.shape[-1]
-    log_const = log_weights - 0.5 * (log_det_in + d_in * _gauss.LOG_2PI)
-    stacked = stacked_offset = None
+    log_const = log_det_in + d_in * _gauss.LOG_2PI
+    log_const *= -0.5
+    log_const += log_weights
+    stacked = stacked_offset = cond_flat = None
     if mean_in.ndim == 2:
         k, d_out = offset.shape
-        white_mean = np.einsum("kij,kj->ki", whiten, mean_in)
-        stacked = np.vstack(
-            [_HALF * whiten.reshape(k * d_in, d_in), slope.reshape(k * d_out, d_in)]
+        if white_mean is None:
+            white_mean = (whiten @ mean_in[..., None])[..., 0]
+        stacked = np.concatenate(
+            [whiten.reshape(k * d_in, d_in) * _HALF, slope.reshape(k * d_out, d_in)]
         )
-        stacked_offset = np.concatenate([-_HALF * white_mean.ravel(), offset.ravel()])
+        stacked_offset = np.concatenate(
+            [white_mean.reshape(k * d_in) * -_HALF, offset.reshape(k * d_out)]
+        )
+        cond_flat = cond_cov.reshape(k, d_out * d_out)
     return GMRTerms(
-        log_weights=log_weights,
-        mean_in=np.ascontiguousarray(mean_in),
-        inv_chol_in=whiten,
-        log_det_in=log_det_in,
-        slope=slope,
-        offset=offset,
-        cond_cov=cond_cov,
-        log_const=log_const,
-        stacked=stacked,
-        stacked_offset=stacked_offset,
-        far_floor=float(np.max(log_const)) - FAR_MAHALANOBIS,
-        row_bound=_row_bound(stacked, stacked_offset),
-        cond_flat=None if stacked is None else cond_cov.reshape(len(offset), -1),
+        log_weights,
+        mean_in,
+        whiten,
+        log_det_in,
+        slope,
+        offset,
+        cond_cov,
+        log_const,
+        stacked,
+        stacked_offset,
+        float(log_const.max()) - FAR_MAHALANOBIS,
+        _row_bound(stacked, stacked_offset),
+        cond_flat,
     )
 
 
 def _row_bound(stacked: np.ndarray | None, stacked_offset: np.ndarray | None) -> float:
-    """Largest ``|x|_inf`` for which the one-row lane cannot overflow.
+    """A ``|x|_inf`` below which the one-row lane cannot overflow.
 
     Below it every entry of ``stacked @ x + stacked_offset`` is under 1e150 in
     magnitude, so its squares are finite; the row lane hands larger queries to
-    the block path, which handles them (module notes).
+    the block path, which handles them (module notes). The row sums of
+    ``|stacked|`` are bounded by ``sqrt(D_in)`` times its Frobenius norm, and the
+    largest offset by the offsets' norm (two dot products).
     """
     if stacked is None:
         return 0.0
-    norm = np.abs(stacked).sum(axis=1).max()
-    room = 1e150 - np.abs(stacked_offset).max()
-    return float(room / norm) if room > 0 and norm > 0 else 0.0
+    norm = math.sqrt(stacked.shape[1] * np.vdot(stacked, stacked))
+    room = 1e150 - math.sqrt(np.vdot(stacked_offset, stacked_offset))
+    return room / norm if room > 0 and norm > 0 else 0.0
 
 
 def precompute(
@@ -198,8 +214,8 @@ def precompute(
         means, covariances, in_idx, out_idx
     )
     return _terms(
-        weights,
-        means[..., in_idx],
+        _log_weights(weights),
+        np.ascontiguousarray(means[..., in_idx]),
         _gauss.inv_cholesky(chol_in),
         _gauss.log_det_from_cholesky(chol_in),
         slope,
@@ -217,13 +233,8 @@ def precompute_precision(
 ) -> GMRTerms:
     """Term builder from joint precision matrices ``Lambda_i = Sigma_i^{-1}``.
 
-    Conditioning in the information form: ``p(x_O | x_I)`` has the precision
-    ``Lambda_OO`` and the mean ``mu_O - Lambda_OO^{-1} Lambda_OI (x_I - mu_I)``,
-    so ``A_i = -Lambda_OO^{-1} Lambda_OI`` and the Schur complement is
-    ``Lambda_OO^{-1}``; the input marginal has the precision
-    ``Lambda_II - Lambda_IO Lambda_OO^{-1} Lambda_OI`` (the Schur complement of
-    ``Lambda_OO``). A product of Gaussians (eq. 6.0.5) yields ``Lambda_i``
-    directly, which this builder then never inverts as a whole.
+    The precisions, outputs first, are factorized and handed to
+    :func:`precompute_information`.
 
     Parameters
     ----------
@@ -240,28 +251,74 @@ def precompute_precision(
         Equal to ``precompute(weights, means, inv(precisions), ...)`` up to
         rounding.
     """
-    in_idx = np.asarray(in_idx, dtype=np.intp)
-    out_idx = np.asarray(out_idx, dtype=np.intp)
-    # The Schur complement of Lambda_II in the permuted precision is the
-    # precision of the input marginal; regression() on [O, I] gives it with
-    # the "slope" -Lambda_OO^{-1} Lambda_OI as the transpose of its own.
-    cross, _, prec_in, chol_oo = _gauss.regression(
-        np.zeros(precisions.shape[:-1]), precisions, out_idx, in_idx
-    )  # cross = Lambda_IO Lambda_OO^{-1}
-    slope = -np.swapaxes(cross, -1, -2)
-    inv_l_oo = _gauss.inv_cholesky(chol_oo)
-    cond_cov = _gauss.symmetrize(np.swapaxes(inv_l_oo, -1, -2) @ inv_l_oo)
-    chol_prec_in = _gauss.cholesky(prec_in, name="input marginal precision")
-    mean_in = means[..., in_idx]
-    offset = means[..., out_idx] - np.einsum("...oi,...i->...o", slope, mean_in)
+    order = np.concatenate([np.asarray(out_idx, np.intp), np.asarray(in_idx, np.intp)])
+    chol = _gauss.cholesky(
+        precisions[..., order[:, None], order], name="joint precision"
+    )
+    white_mean = (np.swapaxes(chol, -1, -2) @ means[..., order, None])[..., 0]
+    inv_chol_t = np.swapaxes(_gauss.inv_cholesky(chol), -1, -2)
+    return precompute_information(
+        _log_weights(weights), chol, white_mean, inv_chol_t, len(out_idx)
+    )
+
+
+def precompute_information(
+    log_weights: np.ndarray,
+    chol: np.ndarray,
+    white_mean: np.ndarray,
+    inv_chol_t: np.ndarray,
+    n_out: int,
+) -> GMRTerms:
+    """Term builder from the Cholesky factor of joint precisions, outputs first.
+
+    Conditioning in the information form. With the joint precision ``Lambda =
+    L L^T`` over ``[x_O, x_I]``, ``L = [[L_OO, 0], [L_IO, L_II]]``, and the
+    whitened mean ``w = L^T mu``: ``p(x_O | x_I)`` has the precision
+    ``Lambda_OO = L_OO L_OO^T``, so the Schur complement (eq. 3.0.4) is
+    ``L_OO^{-T} L_OO^{-1}``, the slope ``A_i = -Lambda_OO^{-1} Lambda_OI =
+    -L_OO^{-T} L_IO^T`` and the offset ``b_i = mu_O - A_i mu_I = L_OO^{-T}
+    w_O``; the input marginal has the precision ``L_II L_II^T`` (the Schur
+    complement of ``Lambda_OO``), whitening factor ``L_II^T``, whitened mean
+    ``w_I`` and mean ``L_II^{-T} w_I``. A product of Gaussians
+    (:func:`skpbd._gauss.information_factor`) yields these factors directly,
+    and nothing is inverted here.
+
+    Parameters
+    ----------
+    log_weights : ndarray of shape (..., K)
+        ``log pi_i``.
+    chol : ndarray of shape (..., K, D, D)
+        Lower ``L``, ``L L^T`` the joint precision with the ``n_out`` outputs
+        first.
+    white_mean : ndarray of shape (..., K, D)
+        ``L^T mu``.
+    inv_chol_t : ndarray of shape (..., K, D, D)
+        ``L^{-T}``.
+    n_out : int
+
+    Returns
+    -------
+    GMRTerms
+    """
+    o = n_out
+    inv_oo = inv_chol_t[..., :o, :o]  # L_OO^{-T}
+    l_ii = chol[..., o:, o:]
+    slope = inv_oo @ chol[..., o:, :o].mT
+    np.negative(slope, out=slope)
+    offset = (inv_oo @ white_mean[..., :o, None])[..., 0]
+    white_in = white_mean[..., o:]
+    mean_in = (inv_chol_t[..., o:, o:] @ white_in[..., None])[..., 0]
+    log_det_in = np.log(l_ii.diagonal(0, -2, -1)).sum(axis=-1)
+    log_det_in *= -2.0
     return _terms(
-        weights,
+        log_weights,
         mean_in,
-        np.swapaxes(chol_prec_in, -1, -2),  # W^T W = Lambda_in
-        -_gauss.log_det_from_cholesky(chol_prec_in),
+        l_ii.mT,  # W^T W = L_II L_II^T
+        log_det_in,
         slope,
         offset,
-        cond_cov,
+        inv_oo @ inv_oo.mT,
+        white_in,
     )
 
 

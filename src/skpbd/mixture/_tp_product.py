@@ -4,15 +4,21 @@ A task-parameterized model keeps, per component ``k`` and frame ``j``, a Gaussia
 ``N(mu_kj, Sigma_kj)`` over the frame's local joint variable ``[x, y^(j)]``. In a
 new situation with frames ``y -> A_j y + b_j`` a prediction is three calls:
 
-1. **transform** (:func:`frame_gaussians`): every frame's Gaussian is pushed to
-   global coordinates by the augmented map ``blkdiag(I, A_j)``, ``[0, b_j]``
-   (eq. 6.0.5; the inputs ``x`` pass unchanged), with :func:`skpbd._gauss.affine`;
-2. **multiply** (:func:`situation`): the ``P`` transformed Gaussians of each
-   component are multiplied, :func:`skpbd._gauss.product` (eq. 6.0.6), giving an
-   ordinary mixture over ``[x, y]``;
-3. **regress** (:func:`regress`): that mixture's GMR terms,
-   :func:`skpbd._gmr.precompute`, and the conditioning kernel,
-   :func:`skpbd._gmr.moments`.
+1. **transform** (:func:`situation`, eq. 6.0.5): every frame's Gaussian is
+   pushed to global coordinates by the augmented map ``blkdiag(A_j, I)``,
+   ``[b_j, 0]`` (the inputs ``x`` pass unchanged). Each Gaussian is held as its
+   whitening map ``W_kj = [U_kj^T, -U_kj^T mu_kj]`` (square-root information,
+   :func:`skpbd._gauss.whitening_map`; built once after fit,
+   :func:`frame_model`), and the whitening map of its image is ``W_kj
+   G_j^{-1}``, ``G_j`` the homogeneous augmented map;
+2. **multiply** (eq. 6.0.6): the whitening maps of the ``P`` frames of a
+   component stacked are the whitening map of their product, whose precision
+   and information one Cholesky factorization gives,
+   :func:`skpbd._gauss.information_factor`: an ordinary mixture over ``[y,
+   x]``;
+3. **regress** (:func:`situation_terms`, :func:`regress`): that mixture's GMR
+   terms from the factors (:func:`skpbd._gmr.precompute_information`, nothing
+   is inverted), and the conditioning kernel, :func:`skpbd._gmr.moments`.
 
 The product is translation-equivariant: moving every frame by ``s`` moves the
 product's output mean by ``s`` and leaves every covariance unchanged. It is
@@ -37,8 +43,9 @@ from .. import _gauss, _gmr
 from .._numeric import logsumexp_rows
 
 __all__ = [
+    "FrameModel",
     "Situation",
-    "frame_gaussians",
+    "frame_model",
     "input_log_likelihood",
     "regress",
     "situation",
@@ -46,85 +53,103 @@ __all__ = [
 ]
 
 
-class Situation(NamedTuple):
-    """The mixture over ``[x, y]`` of one situation, or one per query.
+class FrameModel(NamedTuple):
+    """The frame Gaussians of a fitted TP-GMM as whitening maps (eq. 6.0.5).
 
     Attributes
     ----------
-    weights : ndarray of shape (K,)
-    means : ndarray of shape (..., K, Dj)
-        Product means (eq. 6.0.6); their output columns are relative to
+    log_weights : ndarray of shape (K,)
+    whitening : ndarray of shape (K, P, Dj, Dj + 1)
+        ``W_kj = [U_kj^T, -U_kj^T mu_kj]`` with ``U_kj U_kj^T = Sigma_kj^{-1}``,
+        its columns in the order ``[y, x, 1]`` (outputs first, as GMR takes
+        them from the product's factor).
+    n_in : int
+    """
+
+    log_weights: np.ndarray
+    whitening: np.ndarray
+    n_in: int
+
+
+def frame_model(
+    log_weights: np.ndarray,
+    means: np.ndarray,
+    precisions_cholesky: np.ndarray,
+    n_in: int,
+) -> FrameModel:
+    """The :class:`FrameModel` of fitted parameters (once per fit).
+
+    Parameters
+    ----------
+    log_weights : ndarray of shape (K,)
+    means : ndarray of shape (K, P, Dj)
+        ``mu_kj`` over frame j's ``[x, y^(j)]``, the outputs last.
+    precisions_cholesky : ndarray of shape (K, P, Dj, Dj)
+        ``U_kj`` with ``U_kj U_kj^T = Sigma_kj^{-1}``.
+    n_in : int
+
+    Returns
+    -------
+    FrameModel
+    """
+    dj = means.shape[-1]
+    maps = _gauss.whitening_map(means, np.swapaxes(precisions_cholesky, -1, -2))
+    order = np.r_[n_in:dj, :n_in, dj]  # [x, y, 1] -> [y, x, 1]
+    return FrameModel(log_weights, np.ascontiguousarray(maps[..., order]), n_in)
+
+
+class Situation(NamedTuple):
+    """The mixture over ``[y, x]`` of one situation, or one per query, as the
+    Cholesky factors of its precisions (:func:`skpbd._gauss.information_factor`).
+
+    Attributes
+    ----------
+    log_weights : ndarray of shape (K,)
+    chol : ndarray of shape (..., K, Dj, Dj)
+        ``L`` with ``L L^T`` the product precision (eq. 6.0.6), outputs first.
+    white_mean : ndarray of shape (..., K, Dj)
+        ``L^T mu``, ``mu`` the product mean; its outputs are relative to
         ``reference``.
-    covariances : ndarray of shape (..., K, Dj, Dj)
-        Product covariances (eq. 6.0.6).
+    inv_chol_t : ndarray of shape (..., K, Dj, Dj)
+        ``L^{-T}``.
     reference : ndarray of shape (..., D)
         The point of global output coordinates the means are expressed from.
     """
 
-    weights: np.ndarray
-    means: np.ndarray
-    covariances: np.ndarray
+    log_weights: np.ndarray
+    chol: np.ndarray
+    white_mean: np.ndarray
+    inv_chol_t: np.ndarray
     reference: np.ndarray
 
+    def _order(self) -> np.ndarray:
+        d, dj = self.reference.shape[-1], self.chol.shape[-1]
+        return np.r_[d:dj, :d]  # [y, x] -> [x, y]
+
     def global_means(self) -> np.ndarray:
-        """``means`` with the reference added to the output columns, (..., K, Dj)."""
+        """The product means over ``[x, y]`` in global coordinates, (..., K, Dj)."""
         d = self.reference.shape[-1]
-        means = self.means.copy()
-        means[..., -d:] += self.reference[..., None, :]
-        return means
+        means = (self.inv_chol_t @ self.white_mean[..., None])[..., 0]
+        means[..., :d] += self.reference[..., None, :]
+        return means[..., self._order()]
+
+    def covariances(self) -> np.ndarray:
+        """The product covariances over ``[x, y]``, (..., K, Dj, Dj)."""
+        order = self._order()
+        inv_t = self.inv_chol_t[..., order, :]
+        return _gauss.symmetrize(inv_t @ inv_t.mT)
 
 
-def frame_gaussians(
-    means: np.ndarray, covariances: np.ndarray, frames: np.ndarray, reference
-) -> tuple[np.ndarray, np.ndarray]:
-    """Every component's frame Gaussians in global coordinates (eq. 6.0.5).
-
-    Parameters
-    ----------
-    means : ndarray of shape (K, P, Dj)
-        ``mu_kj`` over frame j's ``[x, y^(j)]``, the ``D`` outputs last.
-    covariances : ndarray of shape (K, P, Dj, Dj)
-    frames : ndarray of shape (..., P, D+1, D+1)
-        Validated homogeneous frames ``[[A_j, b_j], [0, 1]]``; ``...`` is the
-        query axis of per-query frames.
-    reference : ndarray of shape (..., D)
-        Subtracted from every ``b_j``: the Gaussians are returned relative to it.
-
-    Returns
-    -------
-    means : ndarray of shape (..., K, P, Dj)
-    covariances : ndarray of shape (..., K, P, Dj, Dj)
-    """
-    dj = means.shape[-1]
-    d = frames.shape[-1] - 1
-    q = dj - d
-    lead = frames.shape[:-3]
-    p = frames.shape[-3]
-    # The augmented maps blkdiag(I_q, A_j) and offsets [0, b_j - r], with an axis
-    # of length one where the components go.
-    maps = np.zeros(lead + (1, p, dj, dj))
-    maps[..., range(q), range(q)] = 1.0
-    maps[..., q:, q:] = frames[..., None, :, :d, :d]
-    offsets = np.zeros(lead + (1, p, dj))
-    offsets[..., q:] = frames[..., None, :, :d, d] - reference[..., None, None, :]
-    return _gauss.affine(means, covariances, maps, offsets)
-
-
-def situation(
-    weights: np.ndarray,
-    means: np.ndarray,
-    covariances: np.ndarray,
-    frames: np.ndarray,
-) -> Situation:
-    """The mixture over ``[x, y]`` of a situation: transform, then multiply.
+def situation(model: FrameModel, frames: np.ndarray, inverse: np.ndarray) -> Situation:
+    """The mixture over ``[y, x]`` of a situation: transform, then multiply.
 
     Parameters
     ----------
-    weights : ndarray of shape (K,)
-    means : ndarray of shape (K, P, Dj)
-    covariances : ndarray of shape (K, P, Dj, Dj)
+    model : FrameModel
     frames : ndarray of shape (P, D+1, D+1) or (N, P, D+1, D+1)
-        Validated frames, shared or one set per query.
+        Validated frames ``[[A_j, b_j], [0, 1]]``, shared or one set per query.
+    inverse : ndarray of the same shape
+        Their inverses (only the blocks ``A_j^{-1}`` are read).
 
     Returns
     -------
@@ -136,20 +161,34 @@ def situation(
         If the transformed Gaussians or their product cannot be represented in
         floating point (frames of extreme scale).
     """
-    reference = frames[..., 0, :-1, -1].copy()  # origin of the first frame
-    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-        frame_means, frame_covs = frame_gaussians(means, covariances, frames, reference)
-    try:
-        mean, cov = _gauss.product(frame_means, frame_covs, axis=-3)
+    d = frames.shape[-1] - 1
+    reference = frames[..., 0, :d, d].copy()  # origin of the first frame
+    offsets = frames[..., :d, d] - reference[..., None, :]  # b_j - r, (..., P, D)
+    # eq. 6.0.5, W_kj G_j^{-1} with G_j^{-1} = [[A_j^{-1}, 0, -A_j^{-1} (b_j - r)],
+    # [0, I, 0], [0, 0, 1]] in the columns [y, x, 1]: the output columns of
+    # W_kj times A_j^{-1}, and the constant column moved by them times b_j - r.
+    # (K, P, Dj, Dj + 1), with the query axis of per-query frames in front.
+    whitening = model.whitening
+    rows = np.empty(frames.shape[:-3] + whitening.shape)
+    rows[...] = whitening
+    out = rows[..., :d]
+    np.matmul(whitening[..., :d], inverse[..., None, :, :d, :d], out=out)
+    rows[..., -1] -= (out @ offsets[..., None, :, :, None])[..., 0]
+    k, p, dj = whitening.shape[:3]
+    try:  # eq. 6.0.6: the stacked maps of the P frames
+        factors = _gauss.information_factor(
+            rows.reshape(rows.shape[:-4] + (k, p * dj, dj + 1))
+        )
     except ValueError as err:
-        raise ValueError(_unrepresentable(frames, frame_covs, err)) from None
-    return Situation(weights, mean, cov, reference)
+        raise ValueError(_unrepresentable(frames, rows, err)) from None
+    return Situation(model.log_weights, *factors, reference)
 
 
-def _unrepresentable(frames, frame_covs, err: ValueError) -> str:
+def _unrepresentable(frames, rows, err: ValueError) -> str:
     """Why the product of :func:`situation` failed, for its error message."""
-    diagonal = np.diagonal(frame_covs, axis1=-2, axis2=-1)
-    if not np.isfinite(frame_covs).all() or diagonal.min() < np.finfo(float).tiny:
+    with np.errstate(over="ignore", invalid="ignore"):
+        precision = np.einsum("...ij,...ij->...j", rows, rows)[..., :-1]  # diagonals
+    if not np.isfinite(precision).all() or precision.min() < np.finfo(float).tiny:
         scale = np.abs(frames[..., :-1, :-1]).max()
         return (
             "frames: the transformed frame Gaussians (eq. 6.0.5) are not "
@@ -159,24 +198,23 @@ def _unrepresentable(frames, frame_covs, err: ValueError) -> str:
     return f"the product of the transformed frame Gaussians is degenerate: {err}"
 
 
-def situation_terms(sit: Situation, n_in: int) -> _gmr.GMRTerms:
+def situation_terms(sit: Situation) -> _gmr.GMRTerms:
     """GMR terms of a situation's mixture for the split inputs ``x`` -> outputs ``y``.
 
     Parameters
     ----------
     sit : Situation
-    n_in : int
-        Number of inputs, the leading columns of ``[x, y]``.
 
     Returns
     -------
     GMRTerms
         With a leading query axis when ``sit`` has one.
     """
-    dj = sit.means.shape[-1]
-    weights = np.broadcast_to(sit.weights, sit.means.shape[:-1])
-    return _gmr.precompute(
-        weights, sit.means, sit.covariances, np.arange(n_in), np.arange(n_in, dj)
+    log_weights = sit.log_weights
+    if sit.reference.ndim == 2:  # one mixture per query
+        log_weights = np.broadcast_to(log_weights, sit.white_mean.shape[:-1])
+    return _gmr.precompute_information(
+        log_weights, sit.chol, sit.white_mean, sit.inv_chol_t, sit.reference.shape[-1]
     )
 
 

@@ -48,7 +48,7 @@ from .._validation import (
     fast_fit_rows,
     fast_rows,
 )
-from ..frames import check_frames
+from ..frames import check_frames, invert
 from . import _estep, _stats, _tp_product
 from ._em import BaseMixture, ConditionalMixture, check_precisions
 from ._gmm import GMM
@@ -397,6 +397,13 @@ default='time'
         self.precisions_cholesky_ = np.ascontiguousarray(self.precisions_cholesky_)
         with np.errstate(divide="ignore"):
             self._log_weights_ = np.log(self.weights_)
+        if self.n_outputs_:
+            self._frame_model_ = _tp_product.frame_model(
+                self._log_weights_,
+                self.means_,
+                self.precisions_cholesky_,
+                self.n_features_in_,
+            )
 
     def _after_fit(self) -> None:
         """The prediction state (after fit and partial_fit): the situation
@@ -419,9 +426,9 @@ default='time'
         d = self.n_outputs_
         return np.broadcast_to(np.eye(d + 1), (self.n_frames_, d + 1, d + 1))
 
-    def _check_frames(self, frames, n_queries: int | None) -> np.ndarray:
-        """Validated real frames, (P, D+1, D+1) or (N, P, D+1, D+1); ``None``
-        means identity (one-frame models only)."""
+    def _check_frames(self, frames, n_queries: int | None):
+        """Validated real frames, (P, D+1, D+1) or (N, P, D+1, D+1), and their
+        inverses; ``None`` means identity (one-frame models only)."""
         if frames is None:
             if self.n_frames_ != 1:
                 raise ValueError(
@@ -431,16 +438,20 @@ default='time'
                     f"{self.n_outputs_ + 1}) or (N, {self.n_frames_}, "
                     f"{self.n_outputs_ + 1}, {self.n_outputs_ + 1})."
                 )
-            return self._identity_frames()
-        return check_frames(
-            frames, n_samples=n_queries, n_frames=self.n_frames_, n_dims=self.n_outputs_
-        )
+            eye = self._identity_frames()
+            return eye, eye
+        p, e = self.n_frames_, self.n_outputs_ + 1
+        shape = getattr(frames, "shape", None)
+        if shape != (p, e, e) and shape != (n_queries, p, e, e):
+            # The counts, with their messages; then the entries, by invert.
+            frames = check_frames(
+                frames, n_samples=n_queries, n_frames=p, n_dims=self.n_outputs_
+            )
+        return frames, invert(frames)
 
-    def _situation(self, frames: np.ndarray) -> _tp_product.Situation:
+    def _situation(self, frames, inverse) -> _tp_product.Situation:
         """The product mixture of validated frames (:mod:`._tp_product`)."""
-        return _tp_product.situation(
-            self.weights_, self.means_, self.covariances_, frames
-        )
+        return _tp_product.situation(self._frame_model_, frames, inverse)
 
     def _terms(self, frames, n_queries: int):
         """GMR terms and reference point of the situation of ``frames``.
@@ -459,9 +470,8 @@ default='time'
             hit = self._situation_cache_.get(key)
             if hit is not None:
                 return hit
-        arr = self._check_frames(arr, n_queries)
-        sit = self._situation(arr)
-        value = (_tp_product.situation_terms(sit, self.n_features_in_), sit.reference)
+        sit = self._situation(*self._check_frames(arr, n_queries))
+        value = (_tp_product.situation_terms(sit), sit.reference)
         if key is not None:
             self._situation_cache_.put(key, value)
         return value
@@ -490,11 +500,11 @@ default='time'
                 "to_gmm takes the frames of one situation, shape (P, D+1, D+1); got "
                 f"shape {np.shape(frames)}."
             )
-        sit = self._situation(self._check_frames(frames, None))
+        sit = self._situation(*self._check_frames(frames, None))
         gmm = GMM.from_parameters(
-            sit.weights,
+            self.weights_,
             sit.global_means(),
-            sit.covariances,
+            sit.covariances(),
             n_features_in=self.n_features_in_,
             reg_covar=self.reg_covar,
             eigenvalue_floor=self.eigenvalue_floor,
