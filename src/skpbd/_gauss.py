@@ -321,7 +321,7 @@ _ROOT_LIMIT = 1e150
 
 def information_factor(
     rows: np.ndarray, *, name: str = "product of Gaussians"
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray]:
     """Cholesky factor of the Gaussian whose whitening map is ``rows`` (eq. 6.0.6).
 
     ``rows`` are the stacked whitening maps of one or more Gaussians
@@ -344,13 +344,12 @@ def information_factor(
 
     Returns
     -------
-    chol : ndarray of shape (..., D, D)
-        Lower triangular ``L`` with ``L L^T = Lambda`` (a view).
-    white_mean : ndarray of shape (..., D)
-        ``L^T mu``, ``mu`` the product's mean.
+    factor : ndarray of shape (..., D + 1, D)
+        Lower triangular ``L`` with ``L L^T = Lambda`` and, as its last row,
+        ``-w^T = -mu^T L``, ``mu`` the product's mean (a view).
     inv_chol_t : ndarray of shape (..., D, D)
         ``L^{-T}``, upper triangular (a view): the product's covariance is
-        ``L^{-T} L^{-1}``, its mean ``L^{-T} white_mean``.
+        ``L^{-T} L^{-1}``, its mean ``L^{-T} w``.
 
     Raises
     ------
@@ -362,7 +361,7 @@ def information_factor(
     template = _augmented_template(d + 1, d)
     aug = np.empty(rows.shape[:-2] + template.shape)
     aug[...] = template
-    np.matmul(rows.mT, rows, out=aug[..., : d + 1, : d + 1])
+    np.matmul(rows.swapaxes(-1, -2), rows, out=aug[..., : d + 1, : d + 1])
     corner = aug[..., d, d]
     corner *= 2.0
     corner += 1.0
@@ -373,20 +372,20 @@ def information_factor(
     # Every entry of a representable factor is below _ROOT_LIMIT (the augmented
     # block's are ~1e100): one dot product tests them all, NaN included.
     if factor is not None and np.vdot(factor, factor) < _ROOT_LIMIT**2:
-        return factor[..., :d, :d], -factor[..., d, :d], factor[..., d + 1 :, :d]
+        return factor[..., : d + 1, :d], factor[..., d + 1 :, :d]
     # A failed or doubtful factorization: the precise error, or the same
     # factors from separate calls (the augmented rows fail for covariances
     # beyond _AUGMENT_SCALE).
     chol = cholesky(aug[..., :d, :d], name=name)
-    inv_chol = inv_cholesky(chol)
-    white = -(inv_chol @ aug[..., :d, d, None])[..., 0]
-    for part in (chol, white, inv_chol):
-        if not np.abs(part).max() < _ROOT_LIMIT:
-            raise ValueError(
-                f"{name}: its precision or covariance is not representable in "
-                "floating point (square-root factors beyond 1e150)."
-            )
-    return chol, white, inv_chol.mT
+    inv_t = inv_cholesky(chol).swapaxes(-1, -2)
+    # The last row, -w^T = -xi^T L^{-T}, and xi is minus the last column.
+    factor = np.concatenate([chol, aug[..., None, d, :d] @ inv_t], axis=-2)
+    if not (np.abs(factor).max() < _ROOT_LIMIT > np.abs(inv_t).max()):
+        raise ValueError(
+            f"{name}: its precision or covariance is not representable in "
+            "floating point (square-root factors beyond 1e150)."
+        )
+    return factor, inv_t
 
 
 def product(
@@ -419,9 +418,9 @@ def product(
     maps = np.moveaxis(maps, axis, -3)
     d = means.shape[-1]
     stacked = maps.reshape(maps.shape[:-3] + (-1, d + 1))
-    _, white, inv_t = information_factor(stacked, name="summed precision")
-    mean = (inv_t @ white[..., None])[..., 0]
-    return mean, inv_t @ np.swapaxes(inv_t, -1, -2)
+    factor, inv_t = information_factor(stacked, name="summed precision")
+    mean = -(inv_t @ factor[..., d, :, None])[..., 0]
+    return mean, inv_t @ inv_t.swapaxes(-1, -2)
 
 
 def affine(

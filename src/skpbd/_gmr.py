@@ -133,42 +133,37 @@ def _log_weights(weights: np.ndarray) -> np.ndarray:
         return np.log(weights)
 
 
-def _terms(
-    log_weights, mean_in, whiten, log_det_in, slope, offset, cond_cov, white_mean=None
-) -> GMRTerms:
-    """:class:`GMRTerms` with the derived fields filled in (``white_mean``, the
-    whitened input means ``W_i mu_i^I``, when the builder has them)."""
+def _terms(log_weights, mean_in, whiten, log_det_in, *regression, stacked=None):
+    """:class:`GMRTerms` with the derived fields filled in.
+
+    ``regression`` is ``(slope, offset, cond_cov)``; ``stacked`` the pair
+    ``(stacked, stacked_offset)`` of shared terms when the builder has them,
+    else they are built here.
+    """
+    slope, offset, cond_cov = regression
     d_in = mean_in.shape[-1]
     log_const = log_det_in + d_in * _gauss.LOG_2PI
     log_const *= -0.5
     log_const += log_weights
-    stacked = stacked_offset = cond_flat = None
+    stacked_offset = cond_flat = None
     if mean_in.ndim == 2:
         k, d_out = offset.shape
-        if white_mean is None:
+        if stacked is None:
             white_mean = (whiten @ mean_in[..., None])[..., 0]
-        stacked = np.concatenate(
-            [whiten.reshape(k * d_in, d_in) * _HALF, slope.reshape(k * d_out, d_in)]
-        )
-        stacked_offset = np.concatenate(
-            [white_mean.reshape(k * d_in) * -_HALF, offset.reshape(k * d_out)]
-        )
+            stacked = (
+                np.concatenate(
+                    [whiten.reshape(k * d_in, d_in) * _HALF, slope.reshape(-1, d_in)]
+                ),
+                np.concatenate([white_mean.reshape(-1) * -_HALF, offset.reshape(-1)]),
+            )
+        stacked, stacked_offset = stacked
         cond_flat = cond_cov.reshape(k, d_out * d_out)
+    far_floor = float(log_const.max()) - FAR_MAHALANOBIS
+    bound = _row_bound(stacked, stacked_offset)
     return GMRTerms(
-        log_weights,
-        mean_in,
-        whiten,
-        log_det_in,
-        slope,
-        offset,
-        cond_cov,
-        log_const,
-        stacked,
-        stacked_offset,
-        float(log_const.max()) - FAR_MAHALANOBIS,
-        _row_bound(stacked, stacked_offset),
-        cond_flat,
-    )
+        log_weights, mean_in, whiten, log_det_in, slope, offset, cond_cov, log_const,
+        stacked, stacked_offset, far_floor, bound, cond_flat,
+    )  # fmt: skip
 
 
 def _row_bound(stacked: np.ndarray | None, stacked_offset: np.ndarray | None) -> float:
@@ -233,7 +228,7 @@ def precompute_precision(
 ) -> GMRTerms:
     """Term builder from joint precision matrices ``Lambda_i = Sigma_i^{-1}``.
 
-    The precisions, outputs first, are factorized and handed to
+    The precisions, outputs first, are factorized and handed with the means to
     :func:`precompute_information`.
 
     Parameters
@@ -255,19 +250,15 @@ def precompute_precision(
     chol = _gauss.cholesky(
         precisions[..., order[:, None], order], name="joint precision"
     )
-    white_mean = (np.swapaxes(chol, -1, -2) @ means[..., order, None])[..., 0]
-    inv_chol_t = np.swapaxes(_gauss.inv_cholesky(chol), -1, -2)
+    factor = np.concatenate([chol, -(means[..., None, order] @ chol)], axis=-2)
+    inv_chol_t = _gauss.inv_cholesky(chol).swapaxes(-1, -2)
     return precompute_information(
-        _log_weights(weights), chol, white_mean, inv_chol_t, len(out_idx)
+        _log_weights(weights), factor, inv_chol_t, len(out_idx)
     )
 
 
 def precompute_information(
-    log_weights: np.ndarray,
-    chol: np.ndarray,
-    white_mean: np.ndarray,
-    inv_chol_t: np.ndarray,
-    n_out: int,
+    log_weights: np.ndarray, factor: np.ndarray, inv_chol_t: np.ndarray, n_out: int
 ) -> GMRTerms:
     """Term builder from the Cholesky factor of joint precisions, outputs first.
 
@@ -278,20 +269,20 @@ def precompute_information(
     ``L_OO^{-T} L_OO^{-1}``, the slope ``A_i = -Lambda_OO^{-1} Lambda_OI =
     -L_OO^{-T} L_IO^T`` and the offset ``b_i = mu_O - A_i mu_I = L_OO^{-T}
     w_O``; the input marginal has the precision ``L_II L_II^T`` (the Schur
-    complement of ``Lambda_OO``), whitening factor ``L_II^T``, whitened mean
-    ``w_I`` and mean ``L_II^{-T} w_I``. A product of Gaussians
+    complement of ``Lambda_OO``), whitening factor ``W_i = L_II^T``, whitened
+    mean ``w_I`` and mean ``L_II^{-T} w_I``. A product of Gaussians
     (:func:`skpbd._gauss.information_factor`) yields these factors directly,
-    and nothing is inverted here.
+    and nothing is inverted here. Slope and offset are one product,
+    ``-L_OO^{-T} [L_IO^T, -w_O]``, written with ``[W_i, -W_i mu_i^I] / sqrt(2)``
+    straight into the layout of :attr:`GMRTerms.stacked` (transposed).
 
     Parameters
     ----------
     log_weights : ndarray of shape (..., K)
         ``log pi_i``.
-    chol : ndarray of shape (..., K, D, D)
-        Lower ``L``, ``L L^T`` the joint precision with the ``n_out`` outputs
-        first.
-    white_mean : ndarray of shape (..., K, D)
-        ``L^T mu``.
+    factor : ndarray of shape (..., K, D + 1, D)
+        ``L`` (lower, ``L L^T`` the joint precision with the ``n_out`` outputs
+        first) and, as its last row, ``-w^T = -mu^T L``.
     inv_chol_t : ndarray of shape (..., K, D, D)
         ``L^{-T}``.
     n_out : int
@@ -301,24 +292,36 @@ def precompute_information(
     GMRTerms
     """
     o = n_out
+    d = factor.shape[-1]
+    q = d - o
     inv_oo = inv_chol_t[..., :o, :o]  # L_OO^{-T}
-    l_ii = chol[..., o:, o:]
-    slope = inv_oo @ chol[..., o:, :o].mT
-    np.negative(slope, out=slope)
-    offset = (inv_oo @ white_mean[..., :o, None])[..., 0]
-    white_in = white_mean[..., o:]
-    mean_in = (inv_chol_t[..., o:, o:] @ white_in[..., None])[..., 0]
+    rows = factor[..., o:, :]  # [[L_IO, L_II], [-w_O^T, -w_I^T]], (..., K, q + 1, D)
+    l_ii = rows[..., :q, o:]
+    stacked = None
+    if factor.ndim == 3:  # shared terms: [stacked, stacked_offset] transposed
+        k = factor.shape[0]
+        both = np.empty((q + 1, k * d))
+        white = both[:, : k * q].reshape(q + 1, k, q)
+        np.multiply(rows[..., o:].transpose(1, 0, 2), _HALF, out=white)
+        affine = both[:, k * q :].reshape(q + 1, k, o).transpose(1, 0, 2)
+        np.matmul(rows[..., :o], inv_oo.swapaxes(-1, -2), out=affine)
+        stacked = both[:q].T, both[q]
+    else:
+        affine = rows[..., :o] @ inv_oo.swapaxes(-1, -2)
+    np.negative(affine, out=affine)  # [A_i^T; b_i^T], (..., K, q + 1, D_out)
+    mean_in = (inv_chol_t[..., o:, o:] @ rows[..., q, o:, None])[..., 0]
+    np.negative(mean_in, out=mean_in)
     log_det_in = np.log(l_ii.diagonal(0, -2, -1)).sum(axis=-1)
     log_det_in *= -2.0
     return _terms(
         log_weights,
         mean_in,
-        l_ii.mT,  # W^T W = L_II L_II^T
+        l_ii.swapaxes(-1, -2),  # W^T W = L_II L_II^T
         log_det_in,
-        slope,
-        offset,
-        inv_oo @ inv_oo.mT,
-        white_in,
+        affine[..., :q, :].swapaxes(-1, -2),
+        affine[..., q, :],
+        inv_oo @ inv_oo.swapaxes(-1, -2),
+        stacked=stacked,
     )
 
 

@@ -105,11 +105,10 @@ class Situation(NamedTuple):
     Attributes
     ----------
     log_weights : ndarray of shape (K,)
-    chol : ndarray of shape (..., K, Dj, Dj)
-        ``L`` with ``L L^T`` the product precision (eq. 6.0.6), outputs first.
-    white_mean : ndarray of shape (..., K, Dj)
-        ``L^T mu``, ``mu`` the product mean; its outputs are relative to
-        ``reference``.
+    factor : ndarray of shape (..., K, Dj + 1, Dj)
+        ``L`` with ``L L^T`` the product precision (eq. 6.0.6), outputs first,
+        and ``-mu^T L`` as its last row, ``mu`` the product mean, whose outputs
+        are relative to ``reference``.
     inv_chol_t : ndarray of shape (..., K, Dj, Dj)
         ``L^{-T}``.
     reference : ndarray of shape (..., D)
@@ -117,27 +116,25 @@ class Situation(NamedTuple):
     """
 
     log_weights: np.ndarray
-    chol: np.ndarray
-    white_mean: np.ndarray
+    factor: np.ndarray
     inv_chol_t: np.ndarray
     reference: np.ndarray
 
     def _order(self) -> np.ndarray:
-        d, dj = self.reference.shape[-1], self.chol.shape[-1]
+        d, dj = self.reference.shape[-1], self.inv_chol_t.shape[-1]
         return np.r_[d:dj, :d]  # [y, x] -> [x, y]
 
     def global_means(self) -> np.ndarray:
         """The product means over ``[x, y]`` in global coordinates, (..., K, Dj)."""
         d = self.reference.shape[-1]
-        means = (self.inv_chol_t @ self.white_mean[..., None])[..., 0]
+        means = -(self.inv_chol_t @ self.factor[..., -1, :, None])[..., 0]
         means[..., :d] += self.reference[..., None, :]
         return means[..., self._order()]
 
     def covariances(self) -> np.ndarray:
         """The product covariances over ``[x, y]``, (..., K, Dj, Dj)."""
-        order = self._order()
-        inv_t = self.inv_chol_t[..., order, :]
-        return _gauss.symmetrize(inv_t @ inv_t.mT)
+        inv_t = self.inv_chol_t[..., self._order(), :]
+        return _gauss.symmetrize(inv_t @ inv_t.swapaxes(-1, -2))
 
 
 def situation(model: FrameModel, frames: np.ndarray, inverse: np.ndarray) -> Situation:
@@ -212,9 +209,9 @@ def situation_terms(sit: Situation) -> _gmr.GMRTerms:
     """
     log_weights = sit.log_weights
     if sit.reference.ndim == 2:  # one mixture per query
-        log_weights = np.broadcast_to(log_weights, sit.white_mean.shape[:-1])
+        log_weights = np.broadcast_to(log_weights, sit.factor.shape[:-2])
     return _gmr.precompute_information(
-        log_weights, sit.chol, sit.white_mean, sit.inv_chol_t, sit.reference.shape[-1]
+        log_weights, sit.factor, sit.inv_chol_t, sit.reference.shape[-1]
     )
 
 
