@@ -125,3 +125,47 @@ def test_eigenvalue_floor_and_tikhonov():
         [0.1 + 1e-8, 0.6, 2.1],
         rtol=1e-10,
     )
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-250, 1e250])
+def test_information_factor_of_one_gaussian_recovers_it(scale):
+    """One Gaussian's whitening map, factorized, gives back its precision, mean and
+    covariance (checked with numpy's inverse): no least-squares residual (the
+    pivot guard), and covariances beyond the augmented rows' scale (1e250) or
+    below it (1e-250) through the separate calls."""
+    rng = np.random.default_rng(7)
+    d = 4
+    cov = random_spd(rng, 3, d=d) * scale
+    mean = rng.normal(size=(3, d)) * np.sqrt(scale)
+    inv_chol = np.linalg.inv(np.linalg.cholesky(cov))
+    factor, inv_t = _gauss.information_factor(_gauss.whitening_map(mean, inv_chol))
+    chol = factor[:, :d]
+    tol = 1e-10
+    np.testing.assert_allclose(
+        chol @ np.swapaxes(chol, -1, -2), np.linalg.inv(cov), rtol=tol, atol=0
+    )
+    np.testing.assert_allclose(
+        np.swapaxes(chol, -1, -2) @ inv_t,
+        np.broadcast_to(np.eye(d), cov.shape),
+        rtol=0,
+        atol=tol,
+    )
+    np.testing.assert_allclose(inv_t @ np.swapaxes(inv_t, -1, -2), cov, rtol=tol)
+    got_mean = -(inv_t @ factor[:, d, :, None])[..., 0]
+    np.testing.assert_allclose(got_mean, mean, rtol=tol, atol=0)
+
+
+def test_information_factor_refuses_what_it_cannot_represent():
+    rng = np.random.default_rng(8)
+    cov = random_spd(rng, 2, d=3)
+    rows = _gauss.whitening_map(
+        rng.normal(size=(2, 3)), np.linalg.inv(np.linalg.cholesky(cov))
+    )
+    for bad in (
+        rows * 1e200,
+        rows * 1e-200,
+        np.where(rows == rows.max(), np.nan, rows),
+    ):
+        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+            with pytest.raises(ValueError, match="product of Gaussians"):
+                _gauss.information_factor(bad)

@@ -317,6 +317,10 @@ def whitening_map(mean: np.ndarray, inv_chol: np.ndarray) -> np.ndarray:
 # Square-root factors up to this magnitude are representable: their squares,
 # the precisions and covariances, stay below ~1e300.
 _ROOT_LIMIT = 1e150
+# Added to the squared norm rho of the whitened means (dimensionless) before the
+# factorization, so that its pivot rho - |L^{-1} xi|^2 (a least-squares
+# residual, zero for one frame) stays positive despite the rounding of rho.
+_PIVOT_GUARD = 1e16
 
 
 def information_factor(
@@ -332,8 +336,9 @@ def information_factor(
     0]`` (the comment above :func:`cholesky_with_inverse`): the factor then
     holds ``L`` (``Lambda = L L^T``), the whitened mean ``L^T mu`` (negated, in
     its row ``D``: ``L s = -xi``) and ``L^{-T}`` (its last ``D`` rows).
-    ``rho`` is doubled and raised by one first, which keeps its pivot positive
-    whatever the rounding and changes none of these.
+    ``rho`` is raised by a guard first, which keeps its pivot positive whatever
+    the rounding (up to ``rho ~ 1e31``; beyond, the separate calls take over)
+    and changes none of these.
 
     Parameters
     ----------
@@ -362,9 +367,7 @@ def information_factor(
     aug = np.empty(rows.shape[:-2] + template.shape)
     aug[...] = template
     np.matmul(rows.swapaxes(-1, -2), rows, out=aug[..., : d + 1, : d + 1])
-    corner = aug[..., d, d]
-    corner *= 2.0
-    corner += 1.0
+    aug[..., d, d] += _PIVOT_GUARD
     try:
         factor = np.linalg.cholesky(aug)
     except np.linalg.LinAlgError:
