@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    python benchmarks/bench_tpgmm.py [--repeat R] [--blas-threads T]
+    python benchmarks/bench_tpgmm.py [--repeat R] [--blas-threads T] [--before SRC]
 
 Data: ``make_tp_demonstrations``, 10 demonstrations x 200 steps, 2 frames, 2-D
 outputs + time; K=5. Every comparison runs both sides in this one process,
@@ -30,11 +30,18 @@ checkout (``PYTHONPATH=<tree>/src``), so two versions compare ratio by ratio:
 4. DTW between two 200-step 2-D trajectories: ``dtw_path`` (row-wise min-plus
    scan) against the scalar double loop over the same cost matrix; and
    ``dtw_align`` of the 10 demonstrations onto the first.
+
+With ``--before SRC`` (a checkout's ``src`` folder, e.g. ``/work/wt-before/src``)
+the prediction figures of sections 2 and 3 are also timed on that version,
+imported as ``skpbd_before`` in this process and interleaved with the current
+one, and each prints the ratio current / before (a refactor keeps it <= 1.1).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import sys
 import warnings
 
 import numpy as np
@@ -268,6 +275,72 @@ def _dtw_loop(x, y):
     return acc[t1][t2]
 
 
+def load_before(src: str):
+    """The skpbd package under ``src`` imported as ``skpbd_before``."""
+    root = f"{src}/skpbd"
+    spec = importlib.util.spec_from_file_location(
+        "skpbd_before", f"{root}/__init__.py", submodule_search_locations=[root]
+    )
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["skpbd_before"] = module
+    spec.loader.exec_module(module)
+    importlib.import_module("skpbd_before.control")
+    return module
+
+
+def _prediction_calls(tp, lqr, data):
+    """The prediction figures of sections 2 and 3 as calls on one model."""
+    t = data.X[:200]
+    frames = data.task.sample_frames(random_state=1)
+    other = data.task.sample_frames(random_state=4)
+    moving = data.task.sample_frames(200, random_state=2)
+    rng = np.random.default_rng(0)
+    queries = t[rng.integers(200, size=64)][:, None, :].copy()
+    per_tick = data.task.sample_frames(64, random_state=3)[:, None].copy()
+    state = {"new": 0, "tick": 0, "moving": 0}
+
+    def new_situation():
+        state["new"] ^= 1
+        return tp.predict(t, (frames, other)[state["new"]], return_cov=True)
+
+    def tick():
+        n = state["tick"] = (state["tick"] + 1) % 64
+        return lqr.transform(tp.transform(queries[n], frames))
+
+    def moving_tick():
+        n = state["moving"] = (state["moving"] + 1) % 64
+        return lqr.gains(tp.transform(queries[n], per_tick[n]))
+
+    return {
+        "reproduction, a new situation every call": (new_situation, 100),
+        "reproduction, moving frames (200, 2, 3, 3)": (
+            lambda: tp.predict(t, moving, return_cov=True),
+            10,
+        ),
+        "tick, constant frames": (tick, 300),
+        "tick, moving frames (+ gains)": (moving_tick, 300),
+    }
+
+
+def bench_before(data, local, before, repeat):
+    print("\n5. current / before (both versions in this process, interleaved)")
+    calls = {}
+    for name, package in (("ours", sys.modules["skpbd"]), ("before", before)):
+        tp = package.mixture.TPGMM(K, random_state=0).fit(data.X, local)
+        rows = tp.transform(data.X[:5], data.situations[0])
+        lqr = package.control.LQRImpedance(control_cost=1e-2).fit(rows)
+        calls[name] = _prediction_calls(tp, lqr, data)
+    for figure in calls["ours"]:
+        number = calls["ours"][figure][1]
+        times = interleaved(
+            {name: calls[name][figure][0] for name in calls},
+            repeat=max(3 * repeat, 15),
+            number=number,
+        )
+        ratio = median(times["ours"]) / median(times["before"])
+        print(f"  {figure:<44} current / before {ratio:.2f}  (refactor: <= 1.1)")
+
+
 def bench_dtw(data, repeat):
     print("\n4. DTW, 200 x 200 steps, 2-D")
     x, y = data.demos[0], data.demos[1]
@@ -302,6 +375,11 @@ def main(argv=None):
         default=None,
         help="limit BLAS threads (steadier figures on a loaded machine)",
     )
+    parser.add_argument(
+        "--before",
+        default=None,
+        help="src folder of another checkout: time its predictions alongside",
+    )
     args = parser.parse_args(argv)
     if args.blas_threads is not None:
         threadpool_limits(args.blas_threads, user_api="blas")
@@ -314,6 +392,8 @@ def main(argv=None):
     bench_reproduction(tp, data, args.repeat)
     bench_tick(tp, data, args.repeat)
     bench_dtw(data, args.repeat)
+    if args.before is not None:
+        bench_before(data, local, load_before(args.before), args.repeat)
 
 
 if __name__ == "__main__":

@@ -7,8 +7,10 @@ Conditioning a mixture on some of its columns is split in two:
   the per-component linear regressions ``mu_i^O(x) = A_i x + b_i`` with their
   Schur complements (eq. 3.1.1-3.1.3, 3.0.4). :func:`precompute` builds them
   from a joint Gaussian (GMM, MFA through its full covariances),
-  :func:`precompute_precision` from joint precisions (a TP product); the
-  wrapped model adds its lattice images on top (``mixture._wrapped_gmr``);
+  :func:`precompute_information` from the Cholesky factor of joint precisions
+  and the whitened means (a TP product, :func:`skpbd._gauss.information_factor`;
+  :func:`precompute_precision` factorizes precisions for it); the wrapped model
+  adds its lattice images on top (``mixture._wrapped_gmr``);
 * the **kernel** below turns terms and queries into the log input weights
   ``log h_i(x)`` (eq. 3.0.5, normalized in the log domain), the component means
   (eq. 3.0.3) and the moment-matched mean (eq. 3.0.8) and covariance (eq. 3.0.14

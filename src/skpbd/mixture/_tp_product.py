@@ -166,25 +166,26 @@ def situation(model: FrameModel, frames: np.ndarray, inverse: np.ndarray) -> Sit
     # W_kj times A_j^{-1}, and the constant column moved by them times b_j - r.
     # (K, P, Dj, Dj + 1), with the query axis of per-query frames in front.
     whitening = model.whitening
+    k, p, dj = whitening.shape[:3]
     rows = np.empty(frames.shape[:-3] + whitening.shape)
     rows[...] = whitening
     out = rows[..., :d]
-    np.matmul(whitening[..., :d], inverse[..., None, :, :d, :d], out=out)
-    rows[..., -1] -= (out @ offsets[..., None, :, :, None])[..., 0]
-    k, p, dj = whitening.shape[:3]
-    try:  # eq. 6.0.6: the stacked maps of the P frames
-        factors = _gauss.information_factor(
-            rows.reshape(rows.shape[:-4] + (k, p * dj, dj + 1))
-        )
-    except ValueError as err:
-        raise ValueError(_unrepresentable(frames, rows, err)) from None
+    # Frames of extreme scale overflow here; the factorization refuses them.
+    with np.errstate(over="ignore", invalid="ignore"):
+        np.matmul(whitening[..., :d], inverse[..., None, :, :d, :d], out=out)
+        rows[..., -1] -= (out @ offsets[..., None, :, :, None])[..., 0]
+        try:  # eq. 6.0.6: the stacked maps of the P frames
+            factors = _gauss.information_factor(
+                rows.reshape(rows.shape[:-4] + (k, p * dj, dj + 1))
+            )
+        except ValueError as err:
+            raise ValueError(_unrepresentable(frames, rows, err)) from None
     return Situation(model.log_weights, *factors, reference)
 
 
 def _unrepresentable(frames, rows, err: ValueError) -> str:
     """Why the product of :func:`situation` failed, for its error message."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        precision = np.einsum("...ij,...ij->...j", rows, rows)[..., :-1]  # diagonals
+    precision = np.einsum("...ij,...ij->...j", rows, rows)[..., :-1]  # diagonals
     if not np.isfinite(precision).all() or precision.min() < np.finfo(float).tiny:
         scale = np.abs(frames[..., :-1, :-1]).max()
         return (
