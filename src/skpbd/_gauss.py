@@ -372,10 +372,13 @@ def information_factor(
         factor = np.linalg.cholesky(aug)
     except np.linalg.LinAlgError:
         factor = None
-    # Every entry of a representable factor is below _ROOT_LIMIT (the augmented
-    # block's are ~1e100): one dot product tests them all, NaN included.
-    if factor is not None and np.vdot(factor, factor) < _ROOT_LIMIT**2:
-        return factor[..., : d + 1, :d], factor[..., d + 1 :, :d]
+    if factor is not None:
+        # L, the whitened mean and L^{-T}: representable if below _ROOT_LIMIT
+        # (NaN fails both tests). Not a dot product: tiny entries would square
+        # to subnormals, 100x slower.
+        core = factor[..., :d]
+        if core.max() < _ROOT_LIMIT and -_ROOT_LIMIT < core.min():
+            return factor[..., : d + 1, :d], factor[..., d + 1 :, :d]
     # A failed or doubtful factorization: the precise error, or the same
     # factors from separate calls (the augmented rows fail for covariances
     # beyond _AUGMENT_SCALE).
