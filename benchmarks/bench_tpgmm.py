@@ -72,8 +72,8 @@ ANCHOR = _anchor()
 
 def _timed(fns, repeat, number):
     """:func:`interleaved` with the anchor as one more entry (called often enough
-    per repeat to take ~300 calls, and given per call)."""
-    calls = max(1, 300 // number)
+    per repeat to take ~300 calls, at least 25, and given per call)."""
+    calls = max(25, 300 // number)
 
     def anchor():
         for _ in range(calls):
