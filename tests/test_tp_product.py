@@ -223,3 +223,34 @@ def test_complex_input_is_refused(task):
     local = project(data.y, data.frames).astype(complex)
     with pytest.raises((TypeError, ValueError), match="y must .*real"):
         TPGMM(2).fit(data.X, local + 1j)
+
+
+def test_two_inputs_equal_the_moment_form():
+    """With two input columns (the stacked terms then have two columns), the
+    terms read from the information factor predict as the product mixture's GMM
+    (covariance-form terms, ``_gmr.precompute``), for shared and per-query
+    frames and for one query."""
+    data = make_tp_demonstrations(n_demos=6, n_steps=80, random_state=0)
+    rng = np.random.default_rng(0)
+    X = np.hstack([data.X, rng.normal(size=(len(data.X), 1))])
+    tp = TPGMM(n_components=4, random_state=0).fit(X, project(data.y, data.frames))
+    q = X[:7]
+    shared = data.task.sample_frames(random_state=3)
+    moving = data.task.sample_frames(7, random_state=5)
+    mean, cov = tp.predict(q, shared, return_cov=True)
+    m_gmm, c_gmm = tp.to_gmm(shared).predict(q, return_cov=True)
+    m_tol, c_tol = 1e-12 * np.abs(m_gmm).max(), 1e-11 * np.abs(c_gmm).max()
+    np.testing.assert_allclose(mean, m_gmm, rtol=0, atol=m_tol)
+    np.testing.assert_allclose(cov, c_gmm, rtol=0, atol=c_tol)
+    row = tp.transform(q[:1], shared)[0]
+    np.testing.assert_allclose(row[:2], mean[0], rtol=0, atol=m_tol)
+    np.testing.assert_allclose(row[2:], cov[0].ravel(), rtol=0, atol=c_tol)
+    mean, cov = tp.predict(q, moving, return_cov=True)
+    for n in range(7):
+        m_n, c_n = tp.to_gmm(moving[n]).predict(q[n : n + 1], return_cov=True)
+        np.testing.assert_allclose(
+            mean[n], m_n[0], rtol=0, atol=1e-12 * np.abs(m_n).max()
+        )
+        np.testing.assert_allclose(
+            cov[n], c_n[0], rtol=0, atol=1e-11 * np.abs(c_n).max()
+        )
