@@ -53,7 +53,7 @@ def test_inv_cholesky_and_log_det():
     )
 
 
-def test_condition_equals_precision_form():
+def test_regression_equals_precision_form():
     # Independent oracle: conditioning through the joint precision matrix,
     # Sigma_{O|I} = Lambda_OO^{-1},
     # mu_{O|I} = mu_O - Lambda_OO^{-1} Lambda_OI (x - mu_I).
@@ -62,7 +62,8 @@ def test_condition_equals_precision_form():
     cov = random_spd(rng, 3, d=5)
     in_idx, out_idx = [0, 3], [1, 2, 4]
     x_in = rng.normal(size=(3, 6, 2))
-    got_mean, got_cov = _gauss.condition(mean, cov, in_idx, out_idx, x_in)
+    a, b, got_cov, _ = _gauss.regression(mean, cov, in_idx, out_idx)
+    got_mean = x_in @ np.swapaxes(a, -1, -2) + b[:, None, :]  # eq. 3.0.3
     for k in range(3):
         lam = np.linalg.inv(cov[k])
         l_oo = lam[np.ix_(out_idx, out_idx)]
@@ -75,11 +76,24 @@ def test_condition_equals_precision_form():
         np.testing.assert_allclose(got_mean[k], want_mean, rtol=1e-10, atol=1e-12)
 
 
-def test_product_is_proportional_to_density_product():
+def product_of(means, covs):
+    """Mean and covariance of the product of the Gaussians on the second-last
+    axis of ``means`` (eq. 6.0.6): their whitening maps stacked, factorized."""
+    d = means.shape[-1]
+    inv_l = _gauss.inv_cholesky(_gauss.cholesky(covs))
+    maps = _gauss.whitening_map(means, inv_l)  # (..., P, D, D + 1)
+    stacked = maps.reshape(maps.shape[:-3] + (-1, d + 1))
+    factor, inv_t = _gauss.information_factor(stacked)
+    return -(inv_t @ factor[..., d, :, None])[..., 0], inv_t @ np.swapaxes(
+        inv_t, -1, -2
+    )
+
+
+def test_information_factor_is_proportional_to_density_product():
     rng = np.random.default_rng(3)
     means = rng.normal(size=(3, 2))
     covs = random_spd(rng, 3, d=2)
-    mean, cov = _gauss.product(means, covs, axis=0)
+    mean, cov = product_of(means, covs)
     x = rng.normal(size=(50, 2)) * 2
     log_prod = sum(multivariate_normal(means[p], covs[p]).logpdf(x) for p in range(3))
     diff = log_prod - multivariate_normal(mean, cov).logpdf(x)
@@ -87,26 +101,35 @@ def test_product_is_proportional_to_density_product():
     assert np.ptp(diff) < 1e-10
 
 
-def test_product_batched_over_leading_axes():
+def test_information_factor_batched_over_leading_axes():
     rng = np.random.default_rng(4)
     means = rng.normal(size=(6, 2, 3))  # (N, P, D)
     covs = random_spd(rng, 6, 2)  # (N, P, D, D)
-    mean, cov = _gauss.product(means, covs, axis=-3)
+    mean, cov = product_of(means, covs)
     for n in range(6):
-        m1, c1 = _gauss.product(means[n], covs[n], axis=0)
+        m1, c1 = product_of(means[n], covs[n])
         np.testing.assert_allclose(mean[n], m1, rtol=1e-12)
         np.testing.assert_allclose(cov[n], c1, rtol=1e-12)
 
 
-def test_affine_changes_density_by_jacobian():
+def test_whitening_map_of_an_image_changes_density_by_jacobian():
+    # Pushed through y = A x + b, the Gaussian's whitening map is W G^{-1}
+    # (eq. 6.0.5, G = [[A, b], [0, 1]]); its density is the original one at
+    # x = A^{-1} (y - b), divided by |det A|.
     rng = np.random.default_rng(5)
     mean = rng.normal(size=3)
     cov = random_spd(rng, d=3)
     a = rng.normal(size=(3, 3)) + 3 * np.eye(3)  # non-orthogonal, invertible
     b = rng.normal(size=3)
-    new_mean, new_cov = _gauss.affine(mean, cov, a, b)
-    x = rng.normal(size=(10, 3))
-    lhs = multivariate_normal(new_mean, new_cov).logpdf(x @ a.T + b)
+    g = np.eye(4)
+    g[:3, :3], g[:3, 3] = a, b
+    w = _gauss.whitening_map(mean, _gauss.inv_cholesky(_gauss.cholesky(cov)))
+    w_image = w @ np.linalg.inv(g)
+    y = rng.normal(size=(10, 3))
+    z = np.c_[y, np.ones(10)] @ w_image.T  # standard normal coordinates
+    log_det = np.linalg.slogdet(w_image[:, :3])[1]  # log |W_x A^{-1}|
+    lhs = -0.5 * (z * z).sum(axis=1) - 1.5 * np.log(2 * np.pi) + log_det
+    x = np.linalg.solve(a, (y - b).T).T
     rhs = multivariate_normal(mean, cov).logpdf(x) - np.log(abs(np.linalg.det(a)))
     np.testing.assert_allclose(lhs, rhs, rtol=1e-10)
 

@@ -23,17 +23,14 @@ import numpy as np
 LOG_2PI = float(np.log(2.0 * np.pi))
 
 __all__ = [
-    "affine",
     "cholesky",
     "cholesky_with_inverse",
-    "condition",
     "eigenvalue_floor",
     "information_factor",
     "inv_cholesky",
     "log_det_from_cholesky",
     "log_pdf",
     "log_pdf_from_inv_cholesky",
-    "product",
     "regression",
     "symmetrize",
     "tikhonov",
@@ -257,34 +254,6 @@ def regression(
     return a, b, cond_cov, chol_in
 
 
-def condition(
-    mean: np.ndarray,
-    cov: np.ndarray,
-    in_idx: np.ndarray,
-    out_idx: np.ndarray,
-    x_in: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Condition Gaussians on observed coordinates (eq. 3.0.3-3.0.4).
-
-    Parameters
-    ----------
-    mean : ndarray of shape (..., D)
-    cov : ndarray of shape (..., D, D)
-    in_idx, out_idx : sequence of int
-    x_in : ndarray of shape (..., N, D_in)
-        Observed values; leading axes broadcast with those of ``mean``.
-
-    Returns
-    -------
-    cond_mean : ndarray of shape (..., N, D_out)
-    cond_cov : ndarray of shape (..., D_out, D_out)
-        The same for every query (the Schur complement does not depend on x_in).
-    """
-    a, b, cond_cov, _ = regression(mean, cov, in_idx, out_idx)
-    cond_mean = x_in @ np.swapaxes(a, -1, -2) + b[..., None, :]
-    return cond_mean, cond_cov
-
-
 def whitening_map(mean: np.ndarray, inv_chol: np.ndarray) -> np.ndarray:
     """The affine map ``[L^{-1}, -L^{-1} mu]`` that whitens ``N(mu, L L^T)``.
 
@@ -392,63 +361,6 @@ def information_factor(
             "floating point (square-root factors beyond 1e150)."
         )
     return factor, inv_t
-
-
-def product(
-    means: np.ndarray, covs: np.ndarray, axis: int = -3
-) -> tuple[np.ndarray, np.ndarray]:
-    """Product of Gaussians along one batch axis (eq. 6.0.5-6.0.6).
-
-    ``Sigma = (sum_p Sigma_p^{-1})^{-1}``, ``mu = Sigma sum_p Sigma_p^{-1} mu_p``;
-    the result is the (normalized) Gaussian proportional to the product of the
-    densities: the factors' whitening maps stacked, then
-    :func:`information_factor`.
-
-    Parameters
-    ----------
-    means : ndarray of shape (..., P, ..., D)
-    covs : ndarray of shape (..., P, ..., D, D)
-    axis : int, default=-3
-        Axis of ``covs`` that indexes the factors; the matching axis of ``means`` is
-        ``axis + 1`` when ``axis`` is negative (``axis`` itself when non-negative).
-
-    Returns
-    -------
-    mean : ndarray of shape (..., D)
-    cov : ndarray of shape (..., D, D)
-    """
-    means = np.asarray(means, dtype=float)
-    covs = np.asarray(covs, dtype=float)
-    _, inv_t, _ = cholesky_with_inverse(covs, name="factor covariance")
-    maps = whitening_map(means, np.swapaxes(inv_t, -1, -2))  # (..., P, ..., D, D+1)
-    maps = np.moveaxis(maps, axis, -3)
-    d = means.shape[-1]
-    stacked = maps.reshape(maps.shape[:-3] + (-1, d + 1))
-    factor, inv_t = information_factor(stacked, name="summed precision")
-    mean = -(inv_t @ factor[..., d, :, None])[..., 0]
-    return mean, inv_t @ inv_t.swapaxes(-1, -2)
-
-
-def affine(
-    mean: np.ndarray, cov: np.ndarray, a: np.ndarray, b: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Push ``N(mean, cov)`` through ``x -> A x + b`` (eq. 6.0.1).
-
-    Parameters
-    ----------
-    mean : ndarray of shape (..., D)
-    cov : ndarray of shape (..., D, D)
-    a : ndarray of shape (..., E, D)
-    b : ndarray of shape (..., E)
-
-    Returns
-    -------
-    mean : ndarray of shape (..., E)
-    cov : ndarray of shape (..., E, E)
-    """
-    new_mean = np.einsum("...ed,...d->...e", a, mean) + b
-    new_cov = symmetrize(a @ cov @ np.swapaxes(a, -1, -2))
-    return new_mean, new_cov
 
 
 # ----------------------------------------------------------------------------
