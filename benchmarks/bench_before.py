@@ -149,7 +149,12 @@ def cases(lib) -> dict[str, object]:
         5, max_iter=20, tol=0.0, random_state=0
     ).fit(data.X, local)
     out["TPGMM.predict 200, cached situation"] = lambda: tp.predict(tx, new)
-    out["TPGMM.predict 200, moving frames"] = lambda: tp.predict(tx, data.frames[:200])
+    demo_frames = data.frames[:200]  # one demonstration's frames, recorded per sample
+    out["TPGMM.predict 200, per-row frames of one demo"] = lambda: tp.predict(
+        tx, demo_frames
+    )
+    moving = data.task.sample_frames(200, random_state=2)
+    out["TPGMM.predict 200, moving frames"] = lambda: tp.predict(tx, moving)
     out["TPGMM.score_samples 2000"] = lambda: tp.score_samples(data.X, local)
 
     full = lib.GMM(10, init_params="time", random_state=0).fit(t, y)

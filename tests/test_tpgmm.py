@@ -567,3 +567,25 @@ def test_end_to_end_pipeline(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "TPGMM     reproduction" in out and "plain GMM reproduction" in out
     assert (tmp_path / "main.png").stat().st_size > 0
+
+
+def test_per_row_frames_that_are_all_the_same_are_one_situation():
+    # Frames recorded with every sample of one demonstration are one situation:
+    # the answer is exactly that of the shared frames.
+    data = make_tp_demonstrations(n_demos=4, n_steps=60, random_state=0)
+    tp = TPGMM(3, random_state=0).fit(data.X, project(data.y, data.frames))
+    shared = data.frames[0]
+    rows = np.broadcast_to(shared, (60,) + shared.shape).copy()
+    mean_rows, cov_rows = tp.predict(data.X[:60], rows, return_cov=True)
+    mean, cov = tp.predict(data.X[:60], shared, return_cov=True)
+    np.testing.assert_array_equal(mean_rows, mean)
+    np.testing.assert_array_equal(cov_rows, cov)
+    # One row that differs: per-query frames, equal to each row's own situation.
+    rows[7, 0, 1, 0] += 0.5
+    moved = tp.predict(data.X[:60], rows)
+    scale = np.abs(mean).max()
+    np.testing.assert_allclose(
+        np.delete(moved, 7, axis=0), np.delete(mean, 7, axis=0), atol=1e-12 * scale
+    )
+    alone = tp.predict(data.X[7:8], rows[7])
+    np.testing.assert_allclose(moved[7], alone[0], atol=1e-12 * scale)

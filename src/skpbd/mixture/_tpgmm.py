@@ -459,13 +459,19 @@ default='time'
     def _terms(self, frames, n_queries: int):
         """GMR terms and reference point of the situation of ``frames``.
 
-        Shared frames (and the frames of a single query) are one situation; the
-        terms of the last one are kept (:class:`_SituationCache`), so that a
+        Shared frames (and per-query frames that are all the same, as frames
+        recorded with every sample of a demonstration are) are one situation;
+        the terms of the last one are kept (:class:`_SituationCache`), so that a
         control loop whose frames stay put builds them once. Per-query frames
         give terms with a leading query axis.
         """
         arr = None if frames is None else np.asarray(frames)
-        if arr is not None and arr.ndim == 4 and arr.shape[0] == 1 == n_queries:
+        if (
+            arr is not None
+            and arr.ndim == 4
+            and arr.shape[0] == n_queries >= 1
+            and (arr == arr[:1]).all()
+        ):
             arr = arr[0]
         key = None
         if arr is not None and arr.ndim == 3 and arr.dtype == np.float64:
