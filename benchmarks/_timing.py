@@ -56,3 +56,24 @@ def blas_line() -> str:
         if i["user_api"] == "blas"
     ]
     return "BLAS (threadpoolctl): " + ("; ".join(parts) or "none found")
+
+
+def load_before(src: str):
+    """The skpbd package under ``src`` (another checkout) imported as ``skpbd_before``.
+
+    For same-run comparisons of the current tree against a previous version:
+    both live in one process under different names.
+    """
+    import importlib
+    import importlib.util
+    import sys
+
+    root = f"{src}/skpbd"
+    spec = importlib.util.spec_from_file_location(
+        "skpbd_before", f"{root}/__init__.py", submodule_search_locations=[root]
+    )
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["skpbd_before"] = module
+    spec.loader.exec_module(module)
+    importlib.import_module("skpbd_before.control")
+    return module

@@ -21,28 +21,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import statistics
 import sys
 import time
 import warnings
 
 import numpy as np
-from _timing import blas_line
+from _timing import blas_line, load_before
 
 import skpbd
-
-
-def load_before(src: str):
-    """The skpbd package under ``src`` imported as ``skpbd_before``."""
-    root = f"{src}/skpbd"
-    spec = importlib.util.spec_from_file_location(
-        "skpbd_before", f"{root}/__init__.py", submodule_search_locations=[root]
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["skpbd_before"] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 def _gmm_data(n: int, d: int, k: int = 10) -> np.ndarray:

@@ -36,13 +36,11 @@ Memory is measured by ``bench_gmm_memory.py``.
 from __future__ import annotations
 
 import argparse
-import importlib.util
-import sys
 import time
 import warnings
 
 import numpy as np
-from _timing import blas_line, interleaved, median, spread
+from _timing import blas_line, interleaved, load_before, median, spread
 from gmr import GMM as GmrGMM
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
@@ -77,17 +75,6 @@ def common_start(X: np.ndarray, rng: np.random.Generator) -> dict:
         "precisions_init": np.broadcast_to(precision, (K, d, d)).copy(),
     }
 
-
-def load_before(src: str):
-    """The skpbd package under ``src`` imported as ``skpbd_before``."""
-    root = f"{src}/skpbd"
-    spec = importlib.util.spec_from_file_location(
-        "skpbd_before", f"{root}/__init__.py", submodule_search_locations=[root]
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["skpbd_before"] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 def before_line(times, new="ours", old="before"):

@@ -40,12 +40,11 @@ one, and each prints the ratio current / before (a refactor keeps it <= 1.1).
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import sys
 import warnings
 
 import numpy as np
-from _timing import blas_line, interleaved, median, spread
+from _timing import blas_line, interleaved, load_before, median, spread
 from scipy.spatial.distance import cdist
 from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
@@ -274,18 +273,6 @@ def _dtw_loop(x, y):
             row[j] = c[j - 1] + min(prev[j - 1], prev[j], row[j - 1])
     return acc[t1][t2]
 
-
-def load_before(src: str):
-    """The skpbd package under ``src`` imported as ``skpbd_before``."""
-    root = f"{src}/skpbd"
-    spec = importlib.util.spec_from_file_location(
-        "skpbd_before", f"{root}/__init__.py", submodule_search_locations=[root]
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["skpbd_before"] = module
-    spec.loader.exec_module(module)
-    importlib.import_module("skpbd_before.control")
-    return module
 
 
 def _prediction_calls(tp, lqr, data):

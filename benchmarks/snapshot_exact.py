@@ -23,11 +23,11 @@ version (it holds the old GMR rows that fed the old LQR gains).
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import sys
 
 import mpmath as mp
 import numpy as np
+from _timing import load_before
 
 import skpbd
 from skpbd import GMM, LQRImpedance
@@ -35,18 +35,6 @@ from skpbd.datasets import make_demonstrations, make_tp_demonstrations
 from skpbd.frames import project
 
 mp.mp.dps = 40
-
-
-def load_before(src: str):
-    """The skpbd package under ``src`` imported as ``skpbd_before``."""
-    root = f"{src}/skpbd"
-    spec = importlib.util.spec_from_file_location(
-        "skpbd_before", f"{root}/__init__.py", submodule_search_locations=[root]
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["skpbd_before"] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 def rel(a: np.ndarray, b: np.ndarray) -> float:
