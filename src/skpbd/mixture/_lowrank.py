@@ -226,7 +226,11 @@ UNIQUENESS_FLOOR = 1e-6
 # L-BFGS-B iterations on one component's profile likelihood per M-step. Measured
 # on the benchmark's mixture (D=50, K=5, d=4): caps of 1, 3, 10 and 100 took 13, 6,
 # 5 and 5 EM iterations to the same log-likelihood; 10 spends the least in total.
-INNER_MAX_ITER = 30
+# 15 keeps the maximum-likelihood equations of the Heywood case in tests/test_mfa.py
+# within 5e-5 at tol=1e-10 (10 left 5.7e-5), and on 5000 x 12, K = 4, d = 3 fits
+# in 0.16 s against 0.25-0.37 s with 30 (8 and 9 EM iterations, the same
+# log-likelihood to 2e-5 per sample).
+INNER_MAX_ITER = 15
 
 
 def _profile(
