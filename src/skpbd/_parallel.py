@@ -135,13 +135,8 @@ def map_blocks(fn: Callable[[slice], None], n: int, step: int, n_jobs) -> None:
     """
     blocks = [slice(start, min(start + step, n)) for start in range(0, n, step)]
     threads = 1 if len(blocks) < MIN_PARALLEL_BLOCKS else n_threads(n_jobs)
-    if threads <= 1:
-        with single_threaded_blas():
-            for cols in blocks:
-                fn(cols)
-        return
     # One task per thread, each a contiguous run of blocks: fewer futures and
-    # each thread's data stay together in memory.
+    # each thread's data stay together in memory (one thread: one run, no pool).
     runs = [
         blocks[len(blocks) * i // threads : len(blocks) * (i + 1) // threads]
         for i in range(threads)

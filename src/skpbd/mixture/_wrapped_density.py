@@ -240,17 +240,9 @@ def circular_mean(
     return mean
 
 
-def nearest_images(
-    data: np.ndarray,
-    ref: np.ndarray,
-    period: np.ndarray,
-    inv_period: np.ndarray | None = None,
-) -> np.ndarray:
-    """Nearest-image differences ``wrap(xi_n - ref_k)``, shape (K, N, D).
-
-    ``inv_period`` is :func:`inverse_period` of ``period`` when the caller keeps it.
-    """
-    return wrap_signed(data[None, :, :] - ref[:, None, :], period, inv_period)
+def nearest_images(data: np.ndarray, ref: np.ndarray, period: np.ndarray) -> np.ndarray:
+    """Nearest-image differences ``wrap(xi_n - ref_k)``, shape (K, N, D)."""
+    return wrap_signed(data[None, :, :] - ref[:, None, :], period)
 
 
 def lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -35,14 +35,14 @@ class WrappedGMRTerms(NamedTuple):
         ``mu_i^O``.
     period_in : ndarray of shape (D_in,)
     period_out : ndarray of shape (D_out,)
-    inv_period_in, inv_period_out : ndarray of shape (D_in,), (D_out,)
-        ``1 / r`` on periodic columns, 0 elsewhere (:func:`inverse_period`).
+    inv_period_in : ndarray of shape (D_in,)
+        ``1 / r`` on periodic inputs, 0 elsewhere (:func:`inverse_period`).
     periodic_in : bool
         Whether any input is periodic (else the input lattice is ``[0]``).
     periodic_out : ndarray of int
         Indices of the periodic outputs.
     out_columns : tuple of two ndarrays of shape (D_out, 1)
-        ``period_out`` and ``inv_period_out`` as columns, for deviations in
+        ``period_out`` and its :func:`inverse_period` as columns, for deviations in
         the kernel's (..., D_out, N) layout.
     offsets_in : ndarray of shape (M_in, D_in)
         The lattice restricted to the input columns.
@@ -62,7 +62,6 @@ class WrappedGMRTerms(NamedTuple):
     period_in: np.ndarray
     period_out: np.ndarray
     inv_period_in: np.ndarray
-    inv_period_out: np.ndarray
     periodic_in: bool
     periodic_out: np.ndarray
     out_columns: tuple[np.ndarray, np.ndarray]
@@ -107,7 +106,6 @@ def gmr_terms(
         period_in=period[in_idx],
         period_out=period[out_idx],
         inv_period_in=inverse_period(period[in_idx]),
-        inv_period_out=inverse_period(period[out_idx]),
         periodic_in=bool((period[in_idx] > 0).any()),
         periodic_out=np.flatnonzero(period[out_idx] > 0),
         out_columns=(
@@ -149,7 +147,7 @@ def _input_log_weights(
     k = g.mean_in.shape[0]
     n, m = x_in.shape[0], terms.offsets_in.shape[0]
     diff = x_in[None, :, :] - g.mean_in[:, None, :]
-    if terms.periodic_in:  # nearest images
+    if terms.periodic_in:  # nearest images (nearest_images, inverse kept)
         diff = wrap_signed(diff, terms.period_in, terms.inv_period_in)
     with np.errstate(over="ignore", invalid="ignore"):  # refused just below
         a = diff @ terms.whiten_t
