@@ -57,10 +57,10 @@ def tikhonov(cov: np.ndarray, rho: float) -> np.ndarray:
     ndarray of shape (..., D, D)
         A new array; ``cov`` is not modified.
     """
-    out = np.array(cov, dtype=float, copy=True)
+    out = np.array(cov, dtype=float, copy=True, order="C")
     if rho:
         d = out.shape[-1]
-        out[..., np.arange(d), np.arange(d)] += rho
+        out.reshape(out.shape[:-2] + (d * d,))[..., :: d + 1] += rho  # a view
     return out
 
 

@@ -18,6 +18,7 @@ E-step of a few thousand samples (measured).
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, wait
 from contextlib import contextmanager
@@ -50,6 +51,9 @@ def _blas_threads() -> int:
     return max([lib.num_threads for lib in _blas_libraries()] or [1])
 
 
+_limit = threading.local()  # .depth: single_threaded_blas blocks entered in this thread
+
+
 @contextmanager
 def single_threaded_blas():
     """BLAS limited to one thread inside the block, restored after it.
@@ -59,16 +63,27 @@ def single_threaded_blas():
     when another process holds a core they wait for it. Measured under load
     (2 cores busy): a (4, 5000) x (5000, 78) product took 160 ms on two BLAS
     threads against 0.4 ms on one. The limit costs ~8 us (cached
-    controllers).
+    controllers); a block nested in another of the same thread (an EM
+    iteration's kernels inside the fit's) costs nothing.
     """
+    depth = getattr(_limit, "depth", 0)
+    if depth:
+        _limit.depth = depth + 1
+        try:
+            yield
+        finally:
+            _limit.depth = depth
+        return
     libs = _blas_libraries()
     before = [lib.num_threads for lib in libs]
     for lib, threads in zip(libs, before, strict=True):
         if threads != 1:
             lib.set_num_threads(1)
+    _limit.depth = 1
     try:
         yield
     finally:
+        _limit.depth = 0
         for lib, threads in zip(libs, before, strict=True):
             if threads != 1:
                 lib.set_num_threads(threads)

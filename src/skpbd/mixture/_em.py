@@ -478,20 +478,24 @@ class BaseMixture(DocLinkMixin, FastTransformMixin, DensityMixin, BaseEstimator)
         converged = False
         start = perf_counter()
         first = np.isfinite(lower_bound)
-        for n_iter in range(1, self.max_iter + 1):
-            previous = lower_bound
-            lower_bound = step()
-            bounds.append(lower_bound)
-            change = lower_bound - previous
-            if self.verbose >= 2 and n_iter % self.verbose_interval == 0:
-                print(  # verbose-gated
-                    f"  Iteration {n_iter}\t lower bound {lower_bound:.10g}\t "
-                    f"ll change {change:.3e}\t elapsed {perf_counter() - start:.3f}s",
-                    flush=True,
-                )
-            if _stopped(change, self.tol, first and n_iter == 1):
-                converged = True
-                break
+        # The iterations' kernels each limit BLAS to one thread; taken once here,
+        # the limit costs ~8 us per fit instead of per kernel call and iteration.
+        with _parallel.single_threaded_blas():
+            for n_iter in range(1, self.max_iter + 1):
+                previous = lower_bound
+                lower_bound = step()
+                bounds.append(lower_bound)
+                change = lower_bound - previous
+                if self.verbose >= 2 and n_iter % self.verbose_interval == 0:
+                    print(  # verbose-gated
+                        f"  Iteration {n_iter}\t lower bound {lower_bound:.10g}\t "
+                        f"ll change {change:.3e}\t "
+                        f"elapsed {perf_counter() - start:.3f}s",
+                        flush=True,
+                    )
+                if _stopped(change, self.tol, first and n_iter == 1):
+                    converged = True
+                    break
         self._verbose_print(
             1,
             f"Initialization {init} "
@@ -732,7 +736,7 @@ class BaseMixture(DocLinkMixin, FastTransformMixin, DensityMixin, BaseEstimator)
         ``X`` alone for a density model, ``[X, y]`` (:meth:`_joint_rows`) for a
         model fitted with outputs.
         """
-        X = validate_data(self, X, reset=False, dtype=np.float64)
+        X = fast_rows(self, X, self.n_features_in_)
         _refuse_sparse(y, "y")
         return self._joint_rows(X, y) if self.n_outputs_ else X
 
@@ -765,7 +769,7 @@ class BaseMixture(DocLinkMixin, FastTransformMixin, DensityMixin, BaseEstimator)
         ndarray of shape (N,)
         """
         check_is_fitted(self)
-        X = validate_data(self, X, reset=False, dtype=np.float64)
+        X = fast_rows(self, X, self.n_features_in_)
         _refuse_sparse(y, "y")
         if not self.n_outputs_:
             Z = X
@@ -914,7 +918,7 @@ class BaseMixture(DocLinkMixin, FastTransformMixin, DensityMixin, BaseEstimator)
         check_is_fitted(self)
         if self.n_outputs_:
             return self._input_posterior(fast_rows(self, X, self.n_features_in_))
-        X = validate_data(self, X, reset=False, dtype=np.float64)
+        X = fast_rows(self, X, self.n_features_in_)
         _, resp = self._e_step(self._em_data(X))
         return resp.reshape(resp.shape[0], -1, resp.shape[-1]).sum(axis=1)
 

@@ -74,17 +74,20 @@ class BlockedLogProb:
         # GMM's product), and the sum over frames and e runs over the leading
         # axis of the product, along contiguous rows.
         u_aug = np.empty((p, d, k, d + 1))
-        u_aug[..., :d] = np.transpose(u, (1, 3, 0, 2))  # [j, e, k, a] = U_kj[a, e]
-        u_aug[..., d] = -np.einsum("kpa,kpae->pek", centre, u)
-        u_aug *= _SQRT_HALF
+        np.multiply(np.transpose(u, (1, 3, 0, 2)), _SQRT_HALF, out=u_aug[..., :d])
+        # [j, e, k, a] = U_kj[a, e] / sqrt(2); the last column -(mu-c)^T U / sqrt(2)
+        offset = np.matmul(centre[:, :, None, :], u)[:, :, 0, :]  # (K, P, Dj)
+        np.multiply(np.transpose(offset, (1, 2, 0)), -_SQRT_HALF, out=u_aug[..., d])
         self._u_aug = u_aug.reshape(p, d * k, d + 1)
         self._z_aug = data.augmented
-        diag = u.reshape(k, p, d * d)[..., :: d + 1]
-        log_det_prec = 2.0 * np.add.reduce(np.log(diag).reshape(k, p * d), axis=1)
+        # log|Lambda_k| / 2 summed over the frames: the log of U's diagonals.
+        half_log_det = np.log(u.reshape(k, p, d * d)[..., :: d + 1]).sum(axis=(1, 2))
         # Zero weights (weights_init may hold them) give -708 instead of -inf: the
         # same responsibilities, as the normalization clips at EXP_FLOOR anyway.
-        log_w = np.log(np.maximum(weights, _TINY))
-        self._const = (log_w + 0.5 * (log_det_prec - p * d * _gauss.LOG_2PI))[:, None]
+        const = np.log(np.maximum(weights, _TINY))
+        const += half_log_det
+        const -= 0.5 * p * d * _gauss.LOG_2PI
+        self._const = const[:, None]
         self._data = data
         self.n_components = k
         self._rows = k * p * d
@@ -193,8 +196,8 @@ def e_step(
 
     def normalize(cols, block):
         total, peak = exp_normalize_columns(block)
+        block *= np.reciprocal(total)  # (K, B) products, not quotients: cheaper
         log_norm[cols] = np.log(total) + peak
-        block /= total
 
     blocks.run(normalize, resp, n_jobs)
     return log_norm, resp.T
@@ -240,7 +243,7 @@ def e_step_stats(
     def normalize(cols, block):
         i = cols.start // step
         total, peak = exp_normalize_columns(block)
-        block /= total
+        block *= np.reciprocal(total)  # (K, B) products, not quotients: cheaper
         total = np.log(total, out=total)
         log_sums[i] = np.add.reduce(total) + np.add.reduce(peak)
         moment_sums(data, block, cols, diagonal, out=sums[i])

@@ -325,11 +325,10 @@ def from_sums(
     """
     p, dj, _ = data.centered.shape
     k = sums.shape[0]
-    first = sums[:, : p * (dj + 1)].reshape(k, p, dj + 1)
-    second = sums[:, p * (dj + 1) :].reshape(k, p, -1)
     nk = count + TINY_COUNT
-    means_c = first[:, :, :dj] / nk[:, None, None]
-    second /= nk[:, None, None]
+    sums /= nk[:, None]  # every moment divided by the count at once
+    means_c = sums[:, : p * (dj + 1)].reshape(k, p, dj + 1)[:, :, :dj]  # a view
+    second = sums[:, p * (dj + 1) :].reshape(k, p, -1)
     if diagonal:
         cov = second - means_c**2
         var = cov

@@ -348,11 +348,12 @@ default='time'
             self._set_covariances(np.swapaxes(inv_factor, -1, -2) @ inv_factor)
 
     def _set_covariances(self, cov):
-        """``covariances_`` and the factors derived from them (one LAPACK call)."""
+        """``covariances_`` and the precisions' factors (one LAPACK call); EM
+        reads nothing else, ``precisions_`` is set after the fit
+        (:meth:`_prediction_state`)."""
         _, factor, _ = _gauss.cholesky_with_inverse(cov, name="component covariance")
         self.covariances_ = cov
         self.precisions_cholesky_ = factor  # U = L^{-T}, a view
-        self.precisions_ = factor @ np.swapaxes(factor, -1, -2)
 
     # E-step (eq. 6.0.1): the blocked kernel of _estep, which sums the
     # Mahalanobis distances of the frames.
@@ -397,7 +398,10 @@ default='time'
 
     def _prediction_state(self) -> None:
         """What prediction derives from the parameters (after fit, partial_fit)."""
-        self.precisions_cholesky_ = np.ascontiguousarray(self.precisions_cholesky_)
+        factor = self.precisions_cholesky_ = np.ascontiguousarray(
+            self.precisions_cholesky_
+        )
+        self.precisions_ = factor @ np.swapaxes(factor, -1, -2)
         with np.errstate(divide="ignore"):
             self._log_weights_ = np.log(self.weights_)
         if self.n_outputs_:
