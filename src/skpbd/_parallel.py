@@ -167,6 +167,7 @@ def map_blocks(fn: Callable[[slice], None], n: int, step: int, n_jobs) -> None:
         try:
             run(runs[0])
         finally:
-            wait(futures)  # no block may still write when this returns
+            if futures:
+                wait(futures)  # no block may still write when this returns
         for future in futures:
             future.result()  # re-raises a block's exception

@@ -21,7 +21,7 @@ import threading
 import numpy as np
 
 from .. import _gauss
-from .._numeric import BLOCK_ELEMENTS, exp_normalize_columns
+from .._numeric import BLOCK_ELEMENTS, NEGLIGIBLE_LOG, exp_normalize_columns
 from .._parallel import map_blocks
 from ._stats import FrameData, MomentStats, from_sums, moment_sums
 
@@ -80,14 +80,12 @@ class BlockedLogProb:
         np.multiply(np.transpose(offset, (1, 2, 0)), -_SQRT_HALF, out=u_aug[..., d])
         self._u_aug = u_aug.reshape(p, d * k, d + 1)
         self._z_aug = data.augmented
-        # log|Lambda_k| / 2 summed over the frames: the log of U's diagonals.
-        half_log_det = np.log(u.reshape(k, p, d * d)[..., :: d + 1]).sum(axis=(1, 2))
+        diag = u.reshape(k, p, d * d)[..., :: d + 1]
+        log_det_prec = 2.0 * np.add.reduce(np.log(diag).reshape(k, p * d), axis=1)
         # Zero weights (weights_init may hold them) give -708 instead of -inf: the
         # same responsibilities, as the normalization clips at EXP_FLOOR anyway.
-        const = np.log(np.maximum(weights, _TINY))
-        const += half_log_det
-        const -= 0.5 * p * d * _gauss.LOG_2PI
-        self._const = const[:, None]
+        log_w = np.log(np.maximum(weights, _TINY))
+        self._const = (log_w + 0.5 * (log_det_prec - p * d * _gauss.LOG_2PI))[:, None]
         self._data = data
         self.n_components = k
         self._rows = k * p * d
@@ -171,7 +169,7 @@ def log_likelihood(data: FrameData, *params: np.ndarray, n_jobs=1):
     work = data.work("responsibilities", (blocks.n_components, data.n_samples))
 
     def normalize(cols, block):
-        total, peak = exp_normalize_columns(block)
+        total, peak = exp_normalize_columns(block, NEGLIGIBLE_LOG)
         out[cols] = np.log(total) + peak
 
     blocks.run(normalize, work, n_jobs)
@@ -195,8 +193,8 @@ def e_step(
     resp = data.work("responsibilities", (blocks.n_components, data.n_samples))
 
     def normalize(cols, block):
-        total, peak = exp_normalize_columns(block)
-        block *= np.reciprocal(total)  # (K, B) products, not quotients: cheaper
+        total, peak = exp_normalize_columns(block, NEGLIGIBLE_LOG)
+        block /= total
         log_norm[cols] = np.log(total) + peak
 
     blocks.run(normalize, resp, n_jobs)
@@ -242,8 +240,8 @@ def e_step_stats(
 
     def normalize(cols, block):
         i = cols.start // step
-        total, peak = exp_normalize_columns(block)
-        block *= np.reciprocal(total)  # (K, B) products, not quotients: cheaper
+        total, peak = exp_normalize_columns(block, NEGLIGIBLE_LOG)
+        block /= total
         total = np.log(total, out=total)
         log_sums[i] = np.add.reduce(total) + np.add.reduce(peak)
         moment_sums(data, block, cols, diagonal, out=sums[i])
