@@ -28,8 +28,8 @@ def test_negligible_terms_are_zero_and_the_rest_is_exact():
         assert (total[~finite] < 1e-300).all() and (total[finite] >= 1.0).all()
         resp = e[:, finite] / total[finite]
         # The log-normalizer to a few ulp of its magnitude, whatever is dropped.
-        got = np.log(total) + peak
-        np.testing.assert_allclose(got[finite], log_norm[finite], rtol=1e-14)
+        got = np.log(total[finite]) + peak[finite]
+        np.testing.assert_allclose(got, log_norm[finite], rtol=1e-14)
         # Responsibilities: every weight to 1e-13 of the column's largest (1).
         assert np.abs(resp - exact[:, finite]).max() < 1e-13
     # What is dropped is exactly zero, and only what is below e^-40 of the peak.
