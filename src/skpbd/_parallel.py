@@ -127,9 +127,8 @@ def n_threads(n_jobs) -> int:
     """
     if n_jobs is None:
         return _blas_threads()
-    cores = os.cpu_count() or 1
     if isinstance(n_jobs, int) and not isinstance(n_jobs, bool) and n_jobs < 0:
-        return max(1, cores + 1 + n_jobs)
+        return max(1, (os.cpu_count() or 1) + 1 + n_jobs)  # ~9 us: only here
     return check_int(n_jobs, "n_jobs", low=1)
 
 
