@@ -89,13 +89,16 @@ class FrameData:
         d = (width - q) // p
         dj = q + d
         self.n_samples, self.n_frames, self.dim = n, p, dj
-        mean = Z.mean(axis=0)
         self.augmented = np.empty((p, dj + 1, n))
         z = self.augmented[:, :dj]
         if p == 1:
+            mean = Z.mean(axis=0)
             np.subtract(Z.T, mean[:, None], out=z[0])
         else:
-            z_t = Z.T.copy()  # contiguous rows: the centring runs 2-3x faster
+            # Contiguous rows: the mean (pairwise sums) and the centring run
+            # several times faster than on the rows of Z (measured).
+            z_t = Z.T.copy()
+            mean = z_t.mean(axis=1)
             np.subtract(z_t[:q], mean[:q, None], out=z[:, :q])
             np.subtract(
                 z_t[q:].reshape(p, d, n), mean[q:].reshape(p, d, 1), out=z[:, q:]
@@ -292,7 +295,9 @@ def accumulate(
     r = resp.T
     with single_threaded_blas():  # a thin product (see single_threaded_blas)
         sums = moment_sums(data, r, diagonal=diagonal)
-    return from_sums(data, sums, r.sum(axis=1), r, diagonal)
+    # The counts are the sums of feature 1 (a sum over the samples of (N, K)
+    # responsibilities costs numpy more than this whole product, measured).
+    return from_sums(data, sums, sums[:, data.dim].copy(), r, diagonal)
 
 
 def from_sums(
