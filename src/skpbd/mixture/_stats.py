@@ -315,9 +315,9 @@ def from_sums(
     sums : ndarray of shape (K, F)
         As :func:`moment_sums` returns them (overwritten).
     count : ndarray of shape (K,)
-        ``sum_n r_kn``, summed apart (numpy's pairwise sum: the counts, and so
-        every fit, stay those of the one-GEMM-per-moment M-step this replaced,
-        to the last bit for one block of samples).
+        ``sum_n r_kn``: the blocked E-step sums each block's apart (numpy's
+        pairwise sum, the order of the M-step this replaced), :func:`accumulate`
+        takes the sums of feature 1.
     r : ndarray of shape (K, N)
         The weights they were taken with: the few components (and frames)
         whose one-pass covariance would cancel are recomputed from them.
