@@ -179,13 +179,23 @@ def _check_noise(
     return np.maximum(noise_var, 0.0)
 
 
+# numpy's full eigendecomposition (one LAPACK call, little Python around it)
+# beats scipy's subset solver for small matrices; for larger ones computing only
+# the d leading pairs wins. One BLAS thread, measured: 10 x 10: 17 against 48
+# us, 20 x 20: 43 against 121 us, 50 x 50: 363 against 188 us.
+FULL_EIGH_MAX_DIM = 32
+
+
 def _top_eigenpairs(sym: np.ndarray, n_factors: int) -> tuple[np.ndarray, np.ndarray]:
-    """The ``d`` largest eigenvalues (K, d) and their eigenvectors (K, D, d)."""
+    """The ``d`` largest eigenvalues (..., d), ascending, and their eigenvectors
+    (..., D, d) of symmetric matrices (..., D, D)."""
     dim = sym.shape[-1]
+    if dim <= FULL_EIGH_MAX_DIM:
+        val, vec = np.linalg.eigh(sym)
+        return val[..., dim - n_factors :], vec[..., dim - n_factors :]
     top = [dim - n_factors, dim - 1]
-    # Only the d leading eigenpairs are needed. scipy's subset solver, one
-    # component at a time, measured 0.6 ms for five 50 x 50 scatters where the
-    # batched numpy.linalg.eigh took 12-80 ms (2 cores, OpenBLAS).
+    if sym.ndim == 2:
+        return eigh(sym, subset_by_index=top)
     pairs = [eigh(s, subset_by_index=top) for s in sym]
     return np.stack([val for val, _ in pairs]), np.stack([vec for _, vec in pairs])
 
@@ -264,8 +274,7 @@ def _profile(
     root = np.sqrt(u)
     inv_root = 1.0 / root
     c = corr * inv_root[:, None] * inv_root[None, :]
-    dim = len(u)
-    val, vec = eigh(c, subset_by_index=[dim - n_factors, dim - 1])
+    val, vec = _top_eigenpairs(c, n_factors)
     m = np.maximum(val, 1.0)
     deviance = log_u.sum() + (np.log(m) + val / m).sum() + np.trace(c) - val.sum()
     loadings = root[:, None] * vec * np.sqrt(m - 1.0)
