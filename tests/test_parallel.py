@@ -133,3 +133,43 @@ def test_single_threaded_blas_limits_and_restores():
         with pytest.raises(RuntimeError), single_threaded_blas():
             raise RuntimeError  # restored on the way out of an exception too
         assert blas_threads() == outside
+
+
+def test_n_jobs_none_inside_the_limit_is_the_limit_outside_it():
+    # EM runs its iterations inside single_threaded_blas; n_jobs=None must still
+    # mean the threads BLAS was allowed before (threadpoolctl's report), not 1.
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from skpbd import _parallel
+
+    for limit in (1, 2):
+        with threadpool_limits(limit, user_api="blas"):
+            outside = max(
+                i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"
+            )
+            assert n_threads(None) == outside
+            with _parallel.single_threaded_blas():
+                assert n_threads(None) == outside
+                with _parallel.single_threaded_blas():
+                    assert n_threads(None) == outside
+
+
+def test_em_with_n_jobs_none_runs_its_blocks_on_the_pool(monkeypatch):
+    # Many blocks and two BLAS threads outside the fit: the E-step hands blocks
+    # to a pool of n_threads(None) - 1 workers (counted by a spy on _pool).
+    from threadpoolctl import threadpool_limits
+
+    from skpbd import _parallel
+
+    workers = []
+    real_pool = _parallel._pool
+
+    def spy(n):
+        workers.append(n)
+        return real_pool(n)
+
+    monkeypatch.setattr(_parallel, "_pool", spy)
+    X = np.random.default_rng(0).normal(size=(40_000, 3))
+    with threadpool_limits(2, user_api="blas"):
+        GMM(8, max_iter=2, tol=0, random_state=0, n_jobs=None).fit(X)
+    assert workers and set(workers) == {1}

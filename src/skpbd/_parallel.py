@@ -46,12 +46,17 @@ def _blas_libraries():
     return tuple(ThreadpoolController().select(user_api="blas").lib_controllers)
 
 
+# Per thread: .depth, single_threaded_blas blocks entered; .outside, the BLAS
+# threads allowed outside them.
+_limit = threading.local()
+
+
 def _blas_threads() -> int:
-    """Threads the BLAS library may use now (its own limit, or threadpoolctl's)."""
+    """Threads the BLAS library may use (its own limit, or threadpoolctl's): the
+    limit outside :func:`single_threaded_blas`, which does not count as one."""
+    if getattr(_limit, "depth", 0):
+        return _limit.outside
     return max([lib.num_threads for lib in _blas_libraries()] or [1])
-
-
-_limit = threading.local()  # .depth: single_threaded_blas blocks entered in this thread
 
 
 @contextmanager
@@ -79,6 +84,7 @@ def single_threaded_blas():
     for lib, threads in zip(libs, before, strict=True):
         if threads != 1:
             lib.set_num_threads(1)
+    _limit.outside = max(before or [1])
     _limit.depth = 1
     try:
         yield
