@@ -116,15 +116,22 @@ class BlockedLogProb:
                 np.add(out, row, out=out)
         np.subtract(self._const, out, out=out)
 
-    def run(self, fn, out: np.ndarray, n_jobs) -> None:
-        """``into`` every block of ``out`` (K, N), then ``fn(cols, block)``, on
-        ``n_jobs`` threads (:func:`skpbd._parallel.map_blocks`)."""
+    def run(self, fn, out: np.ndarray | None, n_jobs) -> None:
+        """``into`` every block, then ``fn(cols, block)``, on ``n_jobs`` threads
+        (:func:`skpbd._parallel.map_blocks`). ``block`` is ``out[:, cols]`` of
+        ``out`` (K, N), or with ``out=None`` a (K, block) buffer of its thread
+        (scoring keeps no (K, N) array: its memory stays O(K block)).
+        """
         n = self._data.n_samples
         shape = (*self._shape, min(self.step, n))
+        k = self.n_components
 
         def one(cols):
-            block = out[:, cols]
-            self.into(cols, block, _scratch(shape))
+            if out is None:
+                block = _scratch("block", (k, cols.stop - cols.start))
+            else:
+                block = out[:, cols]
+            self.into(cols, block, _scratch("projection", shape))
             fn(cols, block)
 
         map_blocks(one, n, self.step, n_jobs)
@@ -133,19 +140,22 @@ class BlockedLogProb:
 _buffers = threading.local()
 
 
-def _scratch(shape: tuple[int, ...]) -> np.ndarray:
-    """A projection buffer of ``shape`` for the calling thread, kept between calls.
+def _scratch(name: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A work array ``name`` of ``shape`` for the calling thread, kept between calls.
 
     Fresh 1 MiB arrays cost page faults on this kind of VM, at every block and
-    iteration; each thread (the caller and the kept pool's) keeps one buffer of
-    up to ``2 * BLOCK_ELEMENTS``, a larger one is made for the call.
+    iteration; each thread (the caller and the kept pool's) keeps one buffer per
+    name of up to ``2 * BLOCK_ELEMENTS``, a larger one is made for the call.
     """
     size = math.prod(shape)
-    flat = getattr(_buffers, "flat", None)
+    kept = getattr(_buffers, "kept", None)
+    if kept is None:
+        kept = _buffers.kept = {}
+    flat = kept.get(name)
     if flat is None or flat.size < size:
         flat = np.empty(size)
         if size <= 2 * BLOCK_ELEMENTS:
-            _buffers.flat = flat
+            kept[name] = flat
     return flat[:size].reshape(shape)
 
 
@@ -166,13 +176,12 @@ def log_likelihood(data: FrameData, *params: np.ndarray, n_jobs=1):
     """``log p(z)`` per sample (eq. 2.0.2), (N,), normalized block by block."""
     blocks = BlockedLogProb(data, *params)
     out = np.empty(data.n_samples)
-    work = data.work("responsibilities", (blocks.n_components, data.n_samples))
 
     def normalize(cols, block):
         total, peak = exp_normalize_columns(block, NEGLIGIBLE_LOG)
         out[cols] = np.log(total) + peak
 
-    blocks.run(normalize, work, n_jobs)
+    blocks.run(normalize, None, n_jobs)  # only the log-normalizer is kept
     return out
 
 
