@@ -103,17 +103,9 @@ class BlockedLogProb:
         if scratch is not None:
             scratch = scratch[:, :, :width]
         proj = np.matmul(self._u_aug, z_block, out=scratch)
-        np.square(proj, out=proj)
-        # Sum of the squares over frames and dimensions row after row (not
-        # samples): the order of add.reduce over the leading axis, which runs
-        # slower (measured).
+        # Sum of the squares over frames and dimensions, row after row.
         rows = proj.reshape(-1, self.n_components, width)
-        if len(rows) == 1:
-            np.copyto(out, rows[0])
-        else:
-            np.add(rows[0], rows[1], out=out)
-            for row in rows[2:]:
-                np.add(out, row, out=out)
+        np.einsum("rkn,rkn->kn", rows, rows, out=out)
         np.subtract(self._const, out, out=out)
 
     def run(self, fn, out: np.ndarray | None, n_jobs) -> None:
