@@ -83,9 +83,10 @@ def product_of(means, covs):
     inv_l = _gauss.inv_cholesky(_gauss.cholesky(covs))
     maps = _gauss.whitening_map(means, inv_l)  # (..., P, D, D + 1)
     stacked = maps.reshape(maps.shape[:-3] + (-1, d + 1))
-    factor, inv_t = _gauss.information_factor(stacked)
-    return -(inv_t @ factor[..., d, :, None])[..., 0], inv_t @ np.swapaxes(
-        inv_t, -1, -2
+    factor = _gauss.information_factor(stacked)
+    neg_inv_t = factor[..., d + 1 :, :]  # -L^{-T}
+    return (neg_inv_t @ factor[..., d, :, None])[..., 0], neg_inv_t @ np.swapaxes(
+        neg_inv_t, -1, -2
     )
 
 
@@ -161,8 +162,9 @@ def test_information_factor_of_one_gaussian_recovers_it(scale):
     cov = random_spd(rng, 3, d=d) * scale
     mean = rng.normal(size=(3, d)) * np.sqrt(scale)
     inv_chol = np.linalg.inv(np.linalg.cholesky(cov))
-    factor, inv_t = _gauss.information_factor(_gauss.whitening_map(mean, inv_chol))
-    chol = factor[:, :d]
+    factor = _gauss.information_factor(_gauss.whitening_map(mean, inv_chol))
+    assert factor.shape == (3, 2 * d + 1, d)
+    chol, inv_t = factor[:, :d], -factor[:, d + 1 :]
     tol = 1e-10
     np.testing.assert_allclose(
         chol @ np.swapaxes(chol, -1, -2), np.linalg.inv(cov), rtol=tol, atol=0

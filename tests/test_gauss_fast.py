@@ -99,3 +99,9 @@ def test_augmented_template_gives_leading_rows_of_the_inverse_transpose():
     inv_t = linalg.solve_triangular(low, np.eye(n), lower=True).T
     np.testing.assert_allclose(factor[n:, :n], inv_t[:m], rtol=1e-11, atol=1e-14)
     assert _gauss._augmented_template(n, m) is template  # shared
+    # J negated: the block below L is -J L^{-T}, L unchanged (bitwise).
+    aug = _gauss._augmented_template(n, m, sign=-1.0).copy()
+    aug[:n, :n] = s
+    negated = np.linalg.cholesky(aug)
+    np.testing.assert_array_equal(negated[:n, :n], factor[:n, :n])
+    np.testing.assert_allclose(negated[n:, :n], -inv_t[:m], rtol=1e-11, atol=1e-14)

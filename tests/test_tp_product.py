@@ -8,7 +8,7 @@ import pytest
 from sklearn.exceptions import ConvergenceWarning
 
 from skpbd.datasets import make_tp_demonstrations
-from skpbd.frames import from_affine, project
+from skpbd.frames import from_affine, project, relative_inverse
 from skpbd.mixture import GMM, TPGMM, _tp_product
 
 EPS = np.finfo(float).eps
@@ -126,7 +126,7 @@ def test_product_module_is_transform_then_product(task):
     model = _tp_product.frame_model(
         tp.weights_, tp.means_, tp.precisions_cholesky_, tp.n_features_in_
     )
-    sit = _tp_product.situation(model, frames, np.linalg.inv(frames))
+    sit = _tp_product.situation(model, *relative_inverse(frames))
     covariances = sit.covariances()
     for k in range(tp.n_components):
         info, prec = np.zeros(3), np.zeros((3, 3))

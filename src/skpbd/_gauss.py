@@ -294,20 +294,21 @@ _PIVOT_GUARD = 1e16
 
 def information_factor(
     rows: np.ndarray, *, name: str = "product of Gaussians"
-) -> tuple[np.ndarray, np.ndarray]:
+) -> np.ndarray:
     """Cholesky factor of the Gaussian whose whitening map is ``rows`` (eq. 6.0.6).
 
     ``rows`` are the stacked whitening maps of one or more Gaussians
     (:func:`whitening_map`): the exponent of their product is ``|B [g; 1]|^2 =
     [g; 1]^T B^T B [g; 1]``, and ``B^T B = [[Lambda, -xi], [-xi^T, rho]]``
     holds the summed precision ``Lambda`` and information ``xi = Lambda mu`` of
-    the product. One LAPACK call factorizes it augmented by the rows ``[I_D,
-    0]`` (the comment above :func:`cholesky_with_inverse`): the factor then
-    holds ``L`` (``Lambda = L L^T``), the whitened mean ``L^T mu`` (negated, in
-    its row ``D``: ``L s = -xi``) and ``L^{-T}`` (its last ``D`` rows).
-    ``rho`` is raised by a guard first, which keeps its pivot positive whatever
-    the rounding (up to ``rho ~ 1e31``; beyond, the separate calls take over)
-    and changes none of these.
+    the product. One LAPACK call factorizes it augmented by the rows ``-[I_D,
+    0]`` (the comment above :func:`cholesky_with_inverse`, with ``J`` negated):
+    the factor then holds ``L`` (``Lambda = L L^T``), the whitened mean ``L^T
+    mu`` (negated, in its row ``D``: ``L s = -xi``) and ``-L^{-T}`` (its last
+    ``D`` rows), one array whose consecutive rows serve GMR
+    (:func:`skpbd._gmr.precompute_information`). ``rho`` is raised by a guard
+    first, which keeps its pivot positive whatever the rounding (up to ``rho ~
+    1e31``; beyond, the separate calls take over) and changes none of these.
 
     Parameters
     ----------
@@ -318,12 +319,11 @@ def information_factor(
 
     Returns
     -------
-    factor : ndarray of shape (..., D + 1, D)
-        Lower triangular ``L`` with ``L L^T = Lambda`` and, as its last row,
-        ``-w^T = -mu^T L``, ``mu`` the product's mean (a view).
-    inv_chol_t : ndarray of shape (..., D, D)
-        ``L^{-T}``, upper triangular (a view): the product's covariance is
-        ``L^{-T} L^{-1}``, its mean ``L^{-T} w``.
+    factor : ndarray of shape (..., 2 D + 1, D)
+        Its first ``D`` rows the lower triangular ``L`` with ``L L^T =
+        Lambda``; row ``D`` ``-w^T = -mu^T L``, ``mu`` the product's mean; the
+        last ``D`` rows ``-L^{-T}`` (upper triangular): the product's
+        covariance is ``L^{-T} L^{-1}``, its mean ``L^{-T} w``. A view.
 
     Raises
     ------
@@ -332,35 +332,33 @@ def information_factor(
         representable (entries beyond about 1e150, whose squares overflow).
     """
     d = rows.shape[-1] - 1
-    template = _augmented_template(d + 1, d)
+    template = _augmented_template(d + 1, d, sign=-1.0)
     aug = np.empty(rows.shape[:-2] + template.shape)
     aug[...] = template
     np.matmul(rows.swapaxes(-1, -2), rows, out=aug[..., : d + 1, : d + 1])
     aug[..., d, d] += _PIVOT_GUARD
     try:
-        factor = np.linalg.cholesky(aug)
+        factor = np.linalg.cholesky(aug)[..., :d]
     except np.linalg.LinAlgError:
         factor = None
-    if factor is not None:
-        # L, the whitened mean and L^{-T}: representable if below _ROOT_LIMIT
-        # (NaN fails both tests). Not a dot product: tiny entries would square
-        # to subnormals, 100x slower.
-        core = factor[..., :d]
-        if core.max() < _ROOT_LIMIT and -_ROOT_LIMIT < core.min():
-            return factor[..., : d + 1, :d], factor[..., d + 1 :, :d]
+    # L, the whitened mean and L^{-T}: representable if below _ROOT_LIMIT (NaN
+    # fails both tests). Not a dot product: tiny entries would square to
+    # subnormals, 100x slower.
+    if factor is not None and factor.max() < _ROOT_LIMIT > -factor.min():
+        return factor
     # A failed or doubtful factorization: the precise error, or the same
     # factors from separate calls (the augmented rows fail for covariances
     # beyond _AUGMENT_SCALE).
     chol = cholesky(aug[..., :d, :d], name=name)
     inv_t = inv_cholesky(chol).swapaxes(-1, -2)
-    # The last row, -w^T = -xi^T L^{-T}, and xi is minus the last column.
-    factor = np.concatenate([chol, aug[..., None, d, :d] @ inv_t], axis=-2)
-    if not (np.abs(factor).max() < _ROOT_LIMIT > np.abs(inv_t).max()):
+    # The row -w^T = -xi^T L^{-T}, and xi is minus the last column.
+    factor = np.concatenate([chol, aug[..., None, d, :d] @ inv_t, -inv_t], axis=-2)
+    if not np.abs(factor).max() < _ROOT_LIMIT:
         raise ValueError(
             f"{name}: its precision or covariance is not representable in "
             "floating point (square-root factors beyond 1e150)."
         )
-    return factor, inv_t
+    return factor
 
 
 # ----------------------------------------------------------------------------
@@ -378,20 +376,21 @@ def information_factor(
 # makes one call instead of two worth it.
 
 _AUGMENT_SCALE = 1e200
-_AUGMENTED: dict[tuple[int, int], np.ndarray] = {}
+_AUGMENTED: dict[tuple[int, int, float], np.ndarray] = {}
 
 
-def _augmented_template(n: int, m: int) -> np.ndarray:
+def _augmented_template(n: int, m: int, sign: float = 1.0) -> np.ndarray:
     """``[[0, J^T], [J, c I_m]]`` of shape (n + m, n + m), read-only and shared.
 
     Copy it, write an SPD ``S`` (n, n) into the leading block and factorize: see
-    the comment above :func:`cholesky_with_inverse`.
+    the comment above :func:`cholesky_with_inverse`. ``J = sign [I_m, 0]``; the
+    block below the factor is then ``sign`` times the rows of ``L^{-T}``.
     """
-    key = (n, m)
+    key = (n, m, sign)
     if key not in _AUGMENTED:
         template = np.zeros((n + m, n + m))
-        template[n:, :m] = np.eye(m)
-        template[:m, n:] = np.eye(m)
+        template[n:, :m] = sign * np.eye(m)
+        template[:m, n:] = sign * np.eye(m)
         template[n:, n:] = _AUGMENT_SCALE * np.eye(m)
         template.flags.writeable = False
         _AUGMENTED[key] = template

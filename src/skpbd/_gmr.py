@@ -259,15 +259,15 @@ def precompute_precision(
     chol = _gauss.cholesky(
         precisions[..., order[:, None], order], name="joint precision"
     )
-    factor = np.concatenate([chol, -(means[..., None, order] @ chol)], axis=-2)
-    inv_chol_t = _gauss.inv_cholesky(chol).swapaxes(-1, -2)
-    return precompute_information(
-        _log_weights(weights), factor, inv_chol_t, len(out_idx)
+    neg_inv_t = -_gauss.inv_cholesky(chol).swapaxes(-1, -2)
+    factor = np.concatenate(
+        [chol, -(means[..., None, order] @ chol), neg_inv_t], axis=-2
     )
+    return precompute_information(_log_weights(weights), factor, len(out_idx))
 
 
 def precompute_information(
-    log_weights: np.ndarray, factor: np.ndarray, inv_chol_t: np.ndarray, n_out: int
+    log_weights: np.ndarray, factor: np.ndarray, n_out: int
 ) -> GMRTerms:
     """Term builder from the Cholesky factor of joint precisions, outputs first.
 
@@ -281,19 +281,20 @@ def precompute_information(
     complement of ``Lambda_OO``), whitening factor ``W_i = L_II^T``, whitened
     mean ``w_I`` and mean ``L_II^{-T} w_I``. A product of Gaussians
     (:func:`skpbd._gauss.information_factor`) yields these factors directly,
-    and nothing is inverted here. Slope and offset are one product,
-    ``-L_OO^{-T} [L_IO^T, -w_O]``, written with ``[W_i, -W_i mu_i^I] / sqrt(2)``
-    straight into the layout of :attr:`GMRTerms.stacked` (transposed).
+    and nothing is inverted here. Slope, offset and Schur complement are one
+    product: the rows ``[L_IO; -w_O^T; -L_OO^{-T}]`` of ``factor`` (consecutive)
+    times ``-L_OO^{-1}`` are ``[A_i^T; b_i^T; Sigma_i^O|I]``, written for shared
+    terms with ``[W_i, -W_i mu_i^I] / sqrt(2)`` straight into the layout of
+    :attr:`GMRTerms.stacked` (transposed).
 
     Parameters
     ----------
     log_weights : ndarray of shape (..., K)
         ``log pi_i``.
-    factor : ndarray of shape (..., K, D + 1, D)
+    factor : ndarray of shape (..., K, 2 D + 1, D)
         ``L`` (lower, ``L L^T`` the joint precision with the ``n_out`` outputs
-        first) and, as its last row, ``-w^T = -mu^T L``.
-    inv_chol_t : ndarray of shape (..., K, D, D)
-        ``L^{-T}``.
+        first), then the row ``-w^T = -mu^T L``, then ``-L^{-T}``: the layout
+        of :func:`skpbd._gauss.information_factor`.
     n_out : int
 
     Returns
@@ -303,33 +304,33 @@ def precompute_information(
     o = n_out
     d = factor.shape[-1]
     q = d - o
-    inv_oo = inv_chol_t[..., :o, :o]  # L_OO^{-T}
-    rows = factor[..., o:, :]  # [[L_IO, L_II], [-w_O^T, -w_I^T]], (..., K, q + 1, D)
-    l_ii = rows[..., :q, o:]
+    neg_inv_t = factor[..., d + 1 :, :]  # -L^{-T}
+    block = factor[..., o : d + 1 + o, :o]  # [L_IO; -w_O^T; -L_OO^{-T}]
+    white = factor[..., o : d + 1, o:]  # [L_II; -w_I^T], (..., K, q + 1, D_in)
+    right = neg_inv_t[..., :o, :o].swapaxes(-1, -2)  # -L_OO^{-1}
     stacked = None
     if factor.ndim == 3:  # shared terms: [stacked, stacked_offset] transposed
         k = factor.shape[0]
-        both = np.empty((q + 1, k * d))
-        white = both[:, : k * q].reshape(q + 1, k, q)
-        np.multiply(rows[..., o:].transpose(1, 0, 2), _HALF, out=white)
-        affine = both[:, k * q :].reshape(q + 1, k, o).transpose(1, 0, 2)
-        np.matmul(rows[..., :o], inv_oo.swapaxes(-1, -2), out=affine)
+        both = np.empty((q + 1 + o, k * d))
+        halved = both[: q + 1, : k * q].reshape(q + 1, k, q)
+        np.multiply(white.transpose(1, 0, 2), _HALF, out=halved)
+        regression = both[:, k * q :].reshape(q + 1 + o, k, o).transpose(1, 0, 2)
+        np.matmul(block, right, out=regression)
         stacked = both[:q].T, both[q]
     else:
-        affine = rows[..., :o] @ inv_oo.swapaxes(-1, -2)
-    np.negative(affine, out=affine)  # [A_i^T; b_i^T], (..., K, q + 1, D_out)
-    mean_in = (inv_chol_t[..., o:, o:] @ rows[..., q, o:, None])[..., 0]
-    np.negative(mean_in, out=mean_in)
-    log_det_in = np.log(l_ii.diagonal(0, -2, -1)).sum(axis=-1)
+        regression = block @ right  # (..., K, q + 1 + o, o)
+    # mu_I = L_II^{-T} w_I, from -L_II^{-T} and -w_I.
+    mean_in = (neg_inv_t[..., o:, o:] @ factor[..., d, o:, None])[..., 0]
+    log_det_in = np.log(white[..., :q, :].diagonal(0, -2, -1)).sum(axis=-1)
     log_det_in *= -2.0
     return _terms(
         log_weights,
         mean_in,
-        l_ii.swapaxes(-1, -2),  # W^T W = L_II L_II^T
+        white[..., :q, :].swapaxes(-1, -2),  # W^T W = L_II L_II^T
         log_det_in,
-        affine[..., :q, :].swapaxes(-1, -2),
-        affine[..., q, :],
-        inv_oo @ inv_oo.swapaxes(-1, -2),
+        regression[..., :q, :].swapaxes(-1, -2),
+        regression[..., q, :],
+        regression[..., q + 1 :, :],
         stacked=stacked,
     )
 

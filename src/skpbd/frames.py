@@ -27,6 +27,7 @@ __all__ = [
     "from_rotation",
     "invert",
     "project",
+    "relative_inverse",
     "rotation_2d",
     "unproject",
 ]
@@ -43,6 +44,14 @@ def _where(index: tuple[int, ...], n_lead: int) -> str:
     if n_lead == 1:
         return f"frame {index[0]} (shared by all samples)"
     return f"index {index}"
+
+
+@functools.cache
+def _identity(d: int) -> np.ndarray:
+    """``I_d`` (read-only, shared)."""
+    eye = np.eye(d)
+    eye.flags.writeable = False
+    return eye
 
 
 @functools.cache
@@ -157,6 +166,16 @@ def _check_and_invert(
     name: str = "frames",
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`check_frames`, also returning the inverse frames (same shape)."""
+    frames = _checked_shape(frames, n_samples, n_frames, n_dims, name)
+    d = frames.shape[-1] - 1
+    inverse = _invert_if_clearly_valid(frames, d)
+    if inverse is None:
+        inverse = _diagnose_and_invert(frames, name, d)
+    return frames, inverse
+
+
+def _checked_shape(frames, n_samples, n_frames, n_dims, name: str) -> np.ndarray:
+    """``frames`` as a float array of frame stacks with the expected counts."""
     frames = as_float_array(frames, name)
     if frames.ndim not in (3, 4) or frames.shape[-1] != frames.shape[-2]:
         raise ValueError(
@@ -186,10 +205,104 @@ def _check_and_invert(
             f"the data have D={n_dims}; expected shape (..., {n_dims + 1}, "
             f"{n_dims + 1})."
         )
-    inverse = _invert_if_clearly_valid(frames, d)
-    if inverse is None:
-        inverse = _diagnose_and_invert(frames, name, d)
-    return frames, inverse
+    return frames
+
+
+def relative_inverse(
+    frames: np.ndarray,
+    *,
+    n_samples: int | None = None,
+    n_frames: int | None = None,
+    n_dims: int | None = None,
+    name: str = "frames",
+) -> tuple[np.ndarray, np.ndarray]:
+    """Validated frames inverted about the origin of their first frame.
+
+    A global point ``y`` has the local coordinates ``A_j^{-1} (y - b_j) =
+    A_j^{-1} (y - o) + A_j^{-1} (o - b_j)`` in frame ``j``; with ``o = b_1``
+    the maps ``[A_j^{-1}, A_j^{-1} (o - b_j)]`` take points relative to ``o``
+    to every frame. They are the top rows of the inverses of the frames moved
+    by ``-o``, computed from the differences ``o - b_j`` (exact for frames
+    close to each other, however far they are from the global origin) by one
+    LU solve with ``A_j`` per frame.
+
+    Parameters
+    ----------
+    frames : array-like of shape (N, P, D+1, D+1) or (P, D+1, D+1)
+        Homogeneous transforms ``[[A, b], [0, 1]]``.
+    n_samples, n_frames, n_dims : int, optional
+        Expected ``N``, ``P`` and ``D``, as in :func:`check_frames`.
+    name : str, default="frames"
+        Argument name used in error messages.
+
+    Returns
+    -------
+    origin : ndarray of shape (N, D) or (D,)
+        ``o = b_1``, the origin of the first frame (a copy).
+    maps : ndarray of shape (N, P, D, D+1) or (P, D, D+1)
+        ``[A_j^{-1}, A_j^{-1} (o - b_j)]``.
+
+    Raises
+    ------
+    ValueError
+        As :func:`check_frames`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from skpbd.frames import from_affine, relative_inverse
+    >>> frames = np.stack([from_affine(np.eye(2), [1e12, 0.0]),
+    ...                    from_affine(2.0 * np.eye(2), [1e12 + 2.0, 4.0])])
+    >>> origin, maps = relative_inverse(frames)
+    >>> origin
+    array([1.e+12, 0.e+00])
+    >>> maps[1]
+    array([[ 0.5,  0. , -1. ],
+           [ 0. ,  0.5, -2. ]])
+    """
+    frames = _checked_shape(frames, n_samples, n_frames, n_dims, name)
+    d = frames.shape[-1] - 1
+    origin = frames[..., 0, :d, d].copy()
+    maps = _solve_if_clearly_valid(frames, origin, d)
+    if maps is None:
+        _diagnose_and_invert(frames, name, d)  # raises, naming the frame at fault
+        with np.errstate(over="ignore", invalid="ignore"):  # valid but extreme
+            maps = _relative_solve(frames, origin, d)
+    return origin, maps
+
+
+def _relative_solve(frames: np.ndarray, origin: np.ndarray, d: int) -> np.ndarray:
+    """``A_j^{-1} [I, o - b_j]``, (..., P, D, D+1), of frames with invertible A."""
+    rhs = np.empty(frames.shape[:-2] + (d, d + 1))
+    rhs[..., :d] = _identity(d)
+    np.subtract(origin[..., None, :], frames[..., :d, d], out=rhs[..., d])
+    return np.linalg.solve(frames[..., :d, :d], rhs)
+
+
+def _solve_if_clearly_valid(
+    frames: np.ndarray, origin: np.ndarray, d: int
+) -> np.ndarray | None:
+    """:func:`relative_inverse`'s maps if cheap tests prove the stack valid.
+
+    As :func:`_invert_if_clearly_valid`: the last rows bitwise, the solve, and
+    ``sum ||A||_F^2 * sum ||[A^{-1}, A^{-1} (o - b)]||_F^2`` below the
+    singularity limit (an upper bound of every frame's squared condition
+    number, not finite if an entry is not). The squared norm of the frames
+    comes first: finite and below 1e300, it proves every entry finite and the
+    differences ``o - b_j`` free of overflow.
+    """
+    count = frames.size // (d + 1) ** 2
+    if frames[..., d, :].tobytes() != _bottom_row(d).tobytes() * count:
+        return None
+    if not np.vdot(frames, frames) < 1e300:
+        return None
+    try:
+        maps = _relative_solve(frames, origin, d)
+    except np.linalg.LinAlgError:
+        return None
+    a = frames[..., :d, :d]
+    bound = np.vdot(a, a) * np.vdot(maps, maps)
+    return maps if bound < 1.0 / (d * _RCOND_EPS) ** 2 else None
 
 
 def _invert_if_clearly_valid(frames: np.ndarray, d: int) -> np.ndarray | None:

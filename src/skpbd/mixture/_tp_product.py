@@ -35,6 +35,8 @@ queries for per-query (moving) frames.
 
 from __future__ import annotations
 
+import functools
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -59,10 +61,12 @@ class FrameModel(NamedTuple):
     Attributes
     ----------
     log_weights : ndarray of shape (K,)
-    whitening : ndarray of shape (K, P, Dj, Dj + 1)
-        ``W_kj = [U_kj^T, -U_kj^T mu_kj]`` with ``U_kj U_kj^T = Sigma_kj^{-1}``,
-        its columns in the order ``[y, x, 1]`` (outputs first, as GMR takes
-        them from the product's factor).
+    whitening : ndarray of shape (P, K * Dj, Dj + 1)
+        For every frame ``j``, the maps ``W_kj = [U_kj^T, -U_kj^T mu_kj]`` of
+        the K components stacked (``U_kj U_kj^T = Sigma_kj^{-1}``), their
+        columns in the order ``[y, x, 1]`` (outputs first, as GMR takes them
+        from the product's factor): one matrix product per frame transforms
+        them all, for every query.
     n_in : int
     """
 
@@ -92,10 +96,11 @@ def frame_model(
     -------
     FrameModel
     """
-    dj = means.shape[-1]
+    k, p, dj = means.shape
     maps = _gauss.whitening_map(means, np.swapaxes(precisions_cholesky, -1, -2))
     order = np.r_[n_in:dj, :n_in, dj]  # [x, y, 1] -> [y, x, 1]
-    return FrameModel(log_weights, np.ascontiguousarray(maps[..., order]), n_in)
+    by_frame = maps[..., order].transpose(1, 0, 2, 3).reshape(p, k * dj, dj + 1)
+    return FrameModel(log_weights, np.ascontiguousarray(by_frame), n_in)
 
 
 class Situation(NamedTuple):
@@ -105,48 +110,48 @@ class Situation(NamedTuple):
     Attributes
     ----------
     log_weights : ndarray of shape (K,)
-    factor : ndarray of shape (..., K, Dj + 1, Dj)
-        ``L`` with ``L L^T`` the product precision (eq. 6.0.6), outputs first,
-        and ``-mu^T L`` as its last row, ``mu`` the product mean, whose outputs
-        are relative to ``reference``.
-    inv_chol_t : ndarray of shape (..., K, Dj, Dj)
-        ``L^{-T}``.
+    factor : ndarray of shape (..., K, 2 Dj + 1, Dj)
+        ``L`` with ``L L^T`` the product precision (eq. 6.0.6), outputs first;
+        ``-mu^T L`` as its row ``Dj``, ``mu`` the product mean, whose outputs
+        are relative to ``reference``; then ``-L^{-T}``.
     reference : ndarray of shape (..., D)
         The point of global output coordinates the means are expressed from.
     """
 
     log_weights: np.ndarray
     factor: np.ndarray
-    inv_chol_t: np.ndarray
     reference: np.ndarray
 
     def _order(self) -> np.ndarray:
-        d, dj = self.reference.shape[-1], self.inv_chol_t.shape[-1]
+        d, dj = self.reference.shape[-1], self.factor.shape[-1]
         return np.r_[d:dj, :d]  # [y, x] -> [x, y]
 
     def global_means(self) -> np.ndarray:
         """The product means over ``[x, y]`` in global coordinates, (..., K, Dj)."""
-        d = self.reference.shape[-1]
-        means = -(self.inv_chol_t @ self.factor[..., -1, :, None])[..., 0]
+        d, dj = self.reference.shape[-1], self.factor.shape[-1]
+        # mu = L^{-T} w, from -L^{-T} and -w.
+        means = (self.factor[..., dj + 1 :, :] @ self.factor[..., dj, :, None])[..., 0]
         means[..., :d] += self.reference[..., None, :]
         return means[..., self._order()]
 
     def covariances(self) -> np.ndarray:
         """The product covariances over ``[x, y]``, (..., K, Dj, Dj)."""
-        inv_t = self.inv_chol_t[..., self._order(), :]
+        dj = self.factor.shape[-1]
+        inv_t = self.factor[..., dj + 1 :, :][..., self._order(), :]  # -L^{-T}
         return _gauss.symmetrize(inv_t @ inv_t.swapaxes(-1, -2))
 
 
-def situation(model: FrameModel, frames: np.ndarray, inverse: np.ndarray) -> Situation:
+def situation(model: FrameModel, reference: np.ndarray, maps: np.ndarray) -> Situation:
     """The mixture over ``[y, x]`` of a situation: transform, then multiply.
 
     Parameters
     ----------
     model : FrameModel
-    frames : ndarray of shape (P, D+1, D+1) or (N, P, D+1, D+1)
-        Validated frames ``[[A_j, b_j], [0, 1]]``, shared or one set per query.
-    inverse : ndarray of the same shape
-        Their inverses (only the blocks ``A_j^{-1}`` are read).
+    reference : ndarray of shape (D,) or (N, D)
+        The origin ``r`` of the first frame, shared or one per query.
+    maps : ndarray of shape (P, D, D+1) or (N, P, D, D+1)
+        ``[A_j^{-1}, A_j^{-1} (r - b_j)]`` of validated frames
+        (:func:`skpbd.frames.relative_inverse`).
 
     Returns
     -------
@@ -158,40 +163,53 @@ def situation(model: FrameModel, frames: np.ndarray, inverse: np.ndarray) -> Sit
         If the transformed Gaussians or their product cannot be represented in
         floating point (frames of extreme scale).
     """
-    d = frames.shape[-1] - 1
-    reference = frames[..., 0, :d, d].copy()  # origin of the first frame
-    offsets = frames[..., :d, d] - reference[..., None, :]  # b_j - r, (..., P, D)
-    # eq. 6.0.5, W_kj G_j^{-1} with G_j^{-1} = [[A_j^{-1}, 0, -A_j^{-1} (b_j - r)],
-    # [0, I, 0], [0, 0, 1]] in the columns [y, x, 1]: the output columns of
-    # W_kj times A_j^{-1}, and the constant column moved by them times b_j - r.
-    # (K, P, Dj, Dj + 1), with the query axis of per-query frames in front.
     whitening = model.whitening
-    k, p, dj = whitening.shape[:3]
-    rows = np.empty(frames.shape[:-3] + whitening.shape)
-    rows[...] = whitening
-    out = rows[..., :d]
+    p, rows, e = whitening.shape  # e = Dj + 1
+    dj, d = e - 1, maps.shape[-2]
+    k = rows // dj
+    lead = maps.shape[:-3]
+    n = math.prod(lead)
+    # eq. 6.0.5, W_kj G_j^{-1} with G_j^{-1} = [[A_j^{-1}, 0, A_j^{-1} (r - b_j)],
+    # [0, I, 0], [0, 0, 1]] in the columns [y, x, 1], frame-major with the
+    # queries inside, (P, Dj + 1, N, Dj + 1): one product per frame for all
+    # components and queries.
+    inverse = np.empty((p, e, n, e))
+    inverse[...] = _identity(e)[:, None, :]
+    local = maps.reshape(n, p, d, d + 1).transpose(1, 2, 0, 3)
+    inverse[:, :d, :, :d] = local[..., :d]
+    inverse[:, :d, :, dj] = local[..., d]
     # Frames of extreme scale overflow here; the factorization refuses them.
     with np.errstate(over="ignore", invalid="ignore"):
-        np.matmul(whitening[..., :d], inverse[..., None, :, :d, :d], out=out)
-        rows[..., -1] -= (out @ offsets[..., None, :, :, None])[..., 0]
-        try:  # eq. 6.0.6: the stacked maps of the P frames
-            factors = _gauss.information_factor(
-                rows.reshape(rows.shape[:-4] + (k, p * dj, dj + 1))
-            )
+        images = np.matmul(whitening, inverse.reshape(p, e, n * e))
+        # (..., K, P Dj, Dj + 1): the stacked maps of the P frames (eq. 6.0.6)
+        stacked = images.reshape(p, k, dj, n, e).transpose(3, 1, 0, 2, 4)
+        stacked = stacked.reshape(lead + (k, p * dj, e))
+        try:
+            factor = _gauss.information_factor(stacked)
         except ValueError as err:
-            raise ValueError(_unrepresentable(frames, rows, err)) from None
-    return Situation(model.log_weights, *factors, reference)
+            raise ValueError(_unrepresentable(maps, stacked, err)) from None
+    return Situation(model.log_weights, factor, reference)
 
 
-def _unrepresentable(frames, rows, err: ValueError) -> str:
+@functools.cache
+def _identity(e: int) -> np.ndarray:
+    """``I_e`` (read-only, shared)."""
+    eye = np.eye(e)
+    eye.flags.writeable = False
+    return eye
+
+
+def _unrepresentable(maps, rows, err: ValueError) -> str:
     """Why the product of :func:`situation` failed, for its error message."""
     precision = np.einsum("...ij,...ij->...j", rows, rows)[..., :-1]  # diagonals
     if not np.isfinite(precision).all() or precision.min() < np.finfo(float).tiny:
-        scale = np.abs(frames[..., :-1, :-1]).max()
+        d = maps.shape[-2]
+        scale = np.abs(maps[..., :d]).max()
         return (
             "frames: the transformed frame Gaussians (eq. 6.0.5) are not "
-            "representable in floating point; the frames' A (largest entry "
-            f"{scale:.3g}) scale the fitted covariances beyond the float range."
+            "representable in floating point; the frames' A (largest entry of "
+            f"an inverse A^-1: {scale:.3g}) scale the fitted covariances beyond "
+            "the float range."
         )
     return f"the product of the transformed frame Gaussians is degenerate: {err}"
 
@@ -212,7 +230,7 @@ def situation_terms(sit: Situation) -> _gmr.GMRTerms:
     if sit.reference.ndim == 2:  # one mixture per query
         log_weights = np.broadcast_to(log_weights, sit.factor.shape[:-2])
     return _gmr.precompute_information(
-        log_weights, sit.factor, sit.inv_chol_t, sit.reference.shape[-1]
+        log_weights, sit.factor, sit.reference.shape[-1]
     )
 
 

@@ -48,7 +48,7 @@ from .._validation import (
     fast_fit_rows,
     fast_rows,
 )
-from ..frames import check_frames, invert
+from ..frames import relative_inverse
 from . import _estep, _stats, _tp_product
 from ._em import BaseMixture, ConditionalMixture, check_precisions
 from ._gmm import GMM
@@ -430,8 +430,9 @@ default='time'
         return np.broadcast_to(np.eye(d + 1), (self.n_frames_, d + 1, d + 1))
 
     def _check_frames(self, frames, n_queries: int | None):
-        """Validated real frames, (P, D+1, D+1) or (N, P, D+1, D+1), and their
-        inverses; ``None`` means identity (one-frame models only)."""
+        """Validated real frames, (P, D+1, D+1) or (N, P, D+1, D+1), inverted
+        about the origin of the first (:func:`skpbd.frames.relative_inverse`);
+        ``None`` means identity (one-frame models only)."""
         if frames is None:
             if self.n_frames_ != 1:
                 raise ValueError(
@@ -441,20 +442,14 @@ default='time'
                     f"{self.n_outputs_ + 1}) or (N, {self.n_frames_}, "
                     f"{self.n_outputs_ + 1}, {self.n_outputs_ + 1})."
                 )
-            eye = self._identity_frames()
-            return eye, eye
-        p, e = self.n_frames_, self.n_outputs_ + 1
-        shape = getattr(frames, "shape", None)
-        if shape != (p, e, e) and shape != (n_queries, p, e, e):
-            # The counts, with their messages; then the entries, by invert.
-            frames = check_frames(
-                frames, n_samples=n_queries, n_frames=p, n_dims=self.n_outputs_
-            )
-        return frames, invert(frames)
+            frames = self._identity_frames()
+        return relative_inverse(
+            frames, n_samples=n_queries, n_frames=self.n_frames_, n_dims=self.n_outputs_
+        )
 
-    def _situation(self, frames, inverse) -> _tp_product.Situation:
+    def _situation(self, reference, maps) -> _tp_product.Situation:
         """The product mixture of validated frames (:mod:`._tp_product`)."""
-        return _tp_product.situation(self._frame_model_, frames, inverse)
+        return _tp_product.situation(self._frame_model_, reference, maps)
 
     def _terms(self, frames, n_queries: int):
         """GMR terms and reference point of the situation of ``frames``.
@@ -470,7 +465,7 @@ default='time'
             arr is not None
             and arr.ndim == 4
             and arr.shape[0] == n_queries >= 1
-            and (arr == arr[:1]).all()
+            and (n_queries == 1 or (arr == arr[:1]).all())
         ):
             arr = arr[0]
         key = None
