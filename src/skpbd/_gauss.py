@@ -31,6 +31,7 @@ __all__ = [
     "log_det_from_cholesky",
     "log_pdf",
     "log_pdf_from_inv_cholesky",
+    "PIVOT_GUARD",
     "regression",
     "symmetrize",
     "tikhonov",
@@ -288,12 +289,14 @@ def whitening_map(mean: np.ndarray, inv_chol: np.ndarray) -> np.ndarray:
 _ROOT_LIMIT = 1e150
 # Added to the squared norm rho of the whitened means (dimensionless) before the
 # factorization, so that its pivot rho - |L^{-1} xi|^2 (a least-squares
-# residual, zero for one frame) stays positive despite the rounding of rho.
-_PIVOT_GUARD = 1e16
+# residual, zero for one frame) stays positive despite the rounding of rho. A
+# square (1e8 ** 2), so that a row [0, ..., 0, 1e8] of the whitening maps adds
+# it exactly.
+PIVOT_GUARD = 1e16
 
 
 def information_factor(
-    rows: np.ndarray, *, name: str = "product of Gaussians"
+    rows: np.ndarray, *, guarded: bool = False, name: str = "product of Gaussians"
 ) -> np.ndarray:
     """Cholesky factor of the Gaussian whose whitening map is ``rows`` (eq. 6.0.6).
 
@@ -314,6 +317,10 @@ def information_factor(
     ----------
     rows : ndarray of shape (..., R, D + 1)
         ``R >= D`` stacked rows ``[B_x, b]``.
+    guarded : bool, default=False
+        The rows hold the guard already, as a row ``[0, ..., 0,
+        sqrt(PIVOT_GUARD)]`` (one product fewer for a caller that builds the
+        rows by one).
     name : str, default="product of Gaussians"
         Name used in error messages.
 
@@ -336,16 +343,18 @@ def information_factor(
     aug = np.empty(rows.shape[:-2] + template.shape)
     aug[...] = template
     np.matmul(rows.swapaxes(-1, -2), rows, out=aug[..., : d + 1, : d + 1])
-    aug[..., d, d] += _PIVOT_GUARD
+    if not guarded:
+        aug[..., d, d] += PIVOT_GUARD
     try:
-        factor = np.linalg.cholesky(aug)[..., :d]
+        full = np.linalg.cholesky(aug)
     except np.linalg.LinAlgError:
-        factor = None
+        full = None
     # L, the whitened mean and L^{-T}: representable if below _ROOT_LIMIT (NaN
-    # fails both tests). Not a dot product: tiny entries would square to
-    # subnormals, 100x slower.
-    if factor is not None and factor.max() < _ROOT_LIMIT > -factor.min():
-        return factor
+    # fails both tests); the trailing block, below sqrt(_AUGMENT_SCALE), is
+    # tested with them (a contiguous reduction is 5x faster). Not a dot
+    # product: tiny entries would square to subnormals, 100x slower.
+    if full is not None and full.max() < _ROOT_LIMIT > -full.min():
+        return full[..., :d]
     # A failed or doubtful factorization: the precise error, or the same
     # factors from separate calls (the augmented rows fail for covariances
     # beyond _AUGMENT_SCALE).

@@ -263,12 +263,26 @@ def relative_inverse(
     frames = _checked_shape(frames, n_samples, n_frames, n_dims, name)
     d = frames.shape[-1] - 1
     origin = frames[..., 0, :d, d].copy()
-    maps = _solve_if_clearly_valid(frames, origin, d)
-    if maps is None:
-        _diagnose_and_invert(frames, name, d)  # raises, naming the frame at fault
-        with np.errstate(over="ignore", invalid="ignore"):  # valid but extreme
+    # The cheap proof of validity of _invert_if_clearly_valid, on the maps: the
+    # last rows bitwise, then sum ||H||_F^2 finite and below 1e300 (every entry
+    # finite, and the differences o - b_j free of overflow), the solve, and
+    # sum ||H||_F^2 * sum ||[A^{-1}, A^{-1} (o - b)]||_F^2, an upper bound of
+    # every frame's squared condition number, below the singularity limit.
+    count = frames.size // (d + 1) ** 2
+    total = np.vdot(frames, frames)
+    if frames[..., d, :].tobytes() == _bottom_row(d).tobytes() * count and (
+        total < 1e300
+    ):
+        try:
             maps = _relative_solve(frames, origin, d)
-    return origin, maps
+        except np.linalg.LinAlgError:
+            maps = None
+        limit = 1.0 / (d * _RCOND_EPS) ** 2
+        if maps is not None and total * np.vdot(maps, maps) < limit:
+            return origin, maps
+    _diagnose_and_invert(frames, name, d)  # raises, naming the frame at fault
+    with np.errstate(over="ignore", invalid="ignore"):  # valid but extreme
+        return origin, _relative_solve(frames, origin, d)
 
 
 def _relative_solve(frames: np.ndarray, origin: np.ndarray, d: int) -> np.ndarray:
@@ -276,33 +290,9 @@ def _relative_solve(frames: np.ndarray, origin: np.ndarray, d: int) -> np.ndarra
     rhs = np.empty(frames.shape[:-2] + (d, d + 1))
     rhs[..., :d] = _identity(d)
     np.subtract(origin[..., None, :], frames[..., :d, d], out=rhs[..., d])
-    return np.linalg.solve(frames[..., :d, :d], rhs)
-
-
-def _solve_if_clearly_valid(
-    frames: np.ndarray, origin: np.ndarray, d: int
-) -> np.ndarray | None:
-    """:func:`relative_inverse`'s maps if cheap tests prove the stack valid.
-
-    As :func:`_invert_if_clearly_valid`: the last rows bitwise, the solve, and
-    ``sum ||A||_F^2 * sum ||[A^{-1}, A^{-1} (o - b)]||_F^2`` below the
-    singularity limit (an upper bound of every frame's squared condition
-    number, not finite if an entry is not). The squared norm of the frames
-    comes first: finite and below 1e300, it proves every entry finite and the
-    differences ``o - b_j`` free of overflow.
-    """
-    count = frames.size // (d + 1) ** 2
-    if frames[..., d, :].tobytes() != _bottom_row(d).tobytes() * count:
-        return None
-    if not np.vdot(frames, frames) < 1e300:
-        return None
-    try:
-        maps = _relative_solve(frames, origin, d)
-    except np.linalg.LinAlgError:
-        return None
-    a = frames[..., :d, :d]
-    bound = np.vdot(a, a) * np.vdot(maps, maps)
-    return maps if bound < 1.0 / (d * _RCOND_EPS) ** 2 else None
+    # A contiguous copy of the A first: numpy's solve then takes half the time
+    # for stacks of small matrices (measured, 400 of 2 x 2).
+    return np.linalg.solve(np.ascontiguousarray(frames[..., :d, :d]), rhs)
 
 
 def _invert_if_clearly_valid(frames: np.ndarray, d: int) -> np.ndarray | None:

@@ -61,12 +61,16 @@ class FrameModel(NamedTuple):
     Attributes
     ----------
     log_weights : ndarray of shape (K,)
-    whitening : ndarray of shape (P, K * Dj, Dj + 1)
-        For every frame ``j``, the maps ``W_kj = [U_kj^T, -U_kj^T mu_kj]`` of
-        the K components stacked (``U_kj U_kj^T = Sigma_kj^{-1}``), their
-        columns in the order ``[y, x, 1]`` (outputs first, as GMR takes them
-        from the product's factor): one matrix product per frame transforms
-        them all, for every query.
+    whitening : ndarray of shape (K * (P * Dj + 1), P * (Dj + 1))
+        The maps ``W_kj = [U_kj^T, -U_kj^T mu_kj]`` (``U_kj U_kj^T =
+        Sigma_kj^{-1}``), their columns in the order ``[y, x, 1]`` (outputs
+        first, as GMR takes them from the product's factor), stacked by
+        component and frame along the rows and placed in the columns of their
+        frame (block-diagonal over the frames), and per component a last row
+        ``[0, ..., 0, sqrt(PIVOT_GUARD)]`` in the columns of the first frame
+        (:func:`skpbd._gauss.information_factor`, ``guarded``; the last row of
+        an inverse frame is ``[0, ..., 0, 1]``): one matrix product with the
+        stacked inverse frames transforms all of them, for every query.
     n_in : int
     """
 
@@ -99,8 +103,11 @@ def frame_model(
     k, p, dj = means.shape
     maps = _gauss.whitening_map(means, np.swapaxes(precisions_cholesky, -1, -2))
     order = np.r_[n_in:dj, :n_in, dj]  # [x, y, 1] -> [y, x, 1]
-    by_frame = maps[..., order].transpose(1, 0, 2, 3).reshape(p, k * dj, dj + 1)
-    return FrameModel(log_weights, np.ascontiguousarray(by_frame), n_in)
+    whitening = np.zeros((k, p * dj + 1, p, dj + 1))
+    for j in range(p):  # frames, not samples
+        whitening[:, j * dj : (j + 1) * dj, j] = maps[:, j][..., order]
+    whitening[:, -1, 0, dj] = np.sqrt(_gauss.PIVOT_GUARD)
+    return FrameModel(log_weights, whitening.reshape(k * (p * dj + 1), -1), n_in)
 
 
 class Situation(NamedTuple):
@@ -164,15 +171,15 @@ def situation(model: FrameModel, reference: np.ndarray, maps: np.ndarray) -> Sit
         floating point (frames of extreme scale).
     """
     whitening = model.whitening
-    p, rows, e = whitening.shape  # e = Dj + 1
-    dj, d = e - 1, maps.shape[-2]
-    k = rows // dj
-    lead = maps.shape[:-3]
-    n = math.prod(lead)
+    d = maps.shape[-2]
+    lead, p = maps.shape[:-3], maps.shape[-3]
+    e = whitening.shape[1] // p  # Dj + 1
+    dj, n = e - 1, math.prod(lead)
+    rows = p * dj + 1
+    k = whitening.shape[0] // rows
     # eq. 6.0.5, W_kj G_j^{-1} with G_j^{-1} = [[A_j^{-1}, 0, A_j^{-1} (r - b_j)],
-    # [0, I, 0], [0, 0, 1]] in the columns [y, x, 1], frame-major with the
-    # queries inside, (P, Dj + 1, N, Dj + 1): one product per frame for all
-    # components and queries.
+    # [0, I, 0], [0, 0, 1]] in the columns [y, x, 1]: all frames' stacked along
+    # the rows, the queries along the columns, (P (Dj + 1), N (Dj + 1)).
     inverse = np.empty((p, e, n, e))
     inverse[...] = _identity(e)[:, None, :]
     local = maps.reshape(n, p, d, d + 1).transpose(1, 2, 0, 3)
@@ -180,12 +187,13 @@ def situation(model: FrameModel, reference: np.ndarray, maps: np.ndarray) -> Sit
     inverse[:, :d, :, dj] = local[..., d]
     # Frames of extreme scale overflow here; the factorization refuses them.
     with np.errstate(over="ignore", invalid="ignore"):
-        images = np.matmul(whitening, inverse.reshape(p, e, n * e))
-        # (..., K, P Dj, Dj + 1): the stacked maps of the P frames (eq. 6.0.6)
-        stacked = images.reshape(p, k, dj, n, e).transpose(3, 1, 0, 2, 4)
-        stacked = stacked.reshape(lead + (k, p * dj, e))
+        images = whitening @ inverse.reshape(p * e, n * e)  # (K rows, N (Dj + 1))
+        # The stacked maps of the P frames of every component (eq. 6.0.6) and
+        # the guard, a view: (..., K, P Dj + 1, Dj + 1).
+        stacked = images.reshape(k, rows, n, e).transpose(2, 0, 1, 3)
+        stacked = stacked.reshape(lead + stacked.shape[1:])
         try:
-            factor = _gauss.information_factor(stacked)
+            factor = _gauss.information_factor(stacked, guarded=True)
         except ValueError as err:
             raise ValueError(_unrepresentable(maps, stacked, err)) from None
     return Situation(model.log_weights, factor, reference)

@@ -561,8 +561,9 @@ default='time'
         else:
             terms, reference = self._terms(frames, len(X))
             mean, cov = _tp_product.regress(terms, reference, X, return_cov)
-        total = mean.sum() if cov is None else mean.sum() + cov.sum()
-        if not math.isfinite(total):
+        # The GMR kernel refuses what overflows; only the means moved by the
+        # reference point (TP) or extreme weights remain to be caught.
+        if not math.isfinite(mean.sum()):
             raise ValueError(_not_finite(X, frames))
         return mean, cov
 
