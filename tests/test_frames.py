@@ -1,5 +1,7 @@
 """Tests of skpbd.frames: building, inverting and projecting homogeneous frames."""
 
+import re
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -11,6 +13,7 @@ from skpbd.frames import (
     from_rotation,
     invert,
     project,
+    relative_inverse,
     rotation_2d,
     unproject,
 )
@@ -295,3 +298,67 @@ def test_complex_input_is_refused(call, name):
         warnings.simplefilter("error")
         with pytest.raises(ValueError, match=f"{name} must be real"):
             call()
+
+
+# relative_inverse: the frames seen from the origin of the first, inverted.
+@pytest.mark.parametrize("shared", [False, True])
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_relative_inverse_is_the_inverse_of_the_moved_frames(shared, d):
+    """The maps are the top rows of numpy's inverse of the frames moved by minus
+    the first origin (built by hand), and the origin is b_1."""
+    rng = np.random.default_rng(7)
+    a, b = _random_affine(rng, (3,) if shared else (4, 3), d)
+    frames = from_affine(a, b)
+    origin, maps = relative_inverse(frames)
+    np.testing.assert_array_equal(origin, b[..., 0, :])
+    moved = frames.copy()
+    moved[..., :d, d] -= b[..., :1, :]
+    want = np.linalg.inv(moved)[..., :d, :]
+    assert maps.shape == frames.shape[:-2] + (d, d + 1)
+    np.testing.assert_allclose(maps, want, rtol=1e-13, atol=1e-14)
+    # Local coordinates of a global point, from the maps: A^{-1} (y - o) + c.
+    y = rng.normal(size=(4, d))
+    rel = y[:, None, :] - origin[..., None, :]  # (4, 1, D): y - o, every frame
+    local = np.einsum("...ij,...j->...i", maps[..., :d], rel) + maps[..., d]
+    np.testing.assert_allclose(local, project(y, frames), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("shift", [1e6, 1e12, 1e200, -3e300])
+def test_relative_inverse_does_not_see_a_common_translation(shift):
+    """Frames moved together by s (with offsets exact in floating point) give
+    the same maps: the differences o - b_j are taken before anything is
+    multiplied, also where the whole-stack bound fails (|b| beyond 1e150)."""
+    frames = _good_frames()
+    moved = frames.copy()
+    moved[..., :2, 2] += np.array([shift, -0.5 * shift])
+    base = moved.copy()
+    base[..., :2, 2] -= np.array([shift, -0.5 * shift])  # fl(b + s) - s, exact
+    origin, maps = relative_inverse(moved)
+    origin0, maps0 = relative_inverse(base)
+    np.testing.assert_array_equal(origin, moved[:, 0, :2, 2])
+    np.testing.assert_array_equal(origin0, base[:, 0, :2, 2])
+    np.testing.assert_allclose(maps, maps0, rtol=1e-14, atol=1e-14)
+
+
+def test_relative_inverse_refuses_what_check_frames_refuses():
+    """Every refusal of check_frames, with its message naming the frame."""
+    bad = []
+    for index, value in (
+        ((3, 1, slice(0, 2), slice(0, 2)), [[1.0, 2.0], [2.0, 4.0]]),
+        ((4, 2, 0, 0), np.nan),
+        ((1, 2, 1, 2), np.inf),
+        ((1, 0, 2, 1), 0.5),
+        ((0, 0, slice(0, 2), 2), np.inf),
+    ):
+        frames = _good_frames()
+        frames[index] = value
+        bad.append(frames)
+    for frames in bad:
+        with pytest.raises(ValueError) as want:
+            check_frames(frames)
+        with pytest.raises(ValueError, match=re.escape(str(want.value))):
+            relative_inverse(frames)
+    with pytest.raises(ValueError, match="frames for 5 samples but 4"):
+        relative_inverse(_good_frames(), n_samples=4)
+    with pytest.raises(ValueError, match="frames must be real"):
+        relative_inverse(_good_frames().astype(complex))

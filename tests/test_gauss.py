@@ -194,3 +194,21 @@ def test_information_factor_refuses_what_it_cannot_represent():
         with np.errstate(over="ignore", under="ignore", invalid="ignore"):
             with pytest.raises(ValueError, match="product of Gaussians"):
                 _gauss.information_factor(bad)
+
+
+def test_information_factor_with_the_guard_in_its_rows():
+    """A row [0, ..., 0, sqrt(PIVOT_GUARD)] appended by the caller (guarded)
+    stands for the guard information_factor adds itself: the same factor."""
+    rng = np.random.default_rng(9)
+    means = rng.normal(size=(4, 3, 2))
+    covs = random_spd(rng, 4, 3, d=2)
+    maps = _gauss.whitening_map(means, _gauss.inv_cholesky(_gauss.cholesky(covs)))
+    rows = maps.reshape(4, 6, 3)
+    guard = np.zeros((4, 1, 3))
+    guard[..., 2] = np.sqrt(_gauss.PIVOT_GUARD)
+    own = _gauss.information_factor(rows)
+    given = _gauss.information_factor(
+        np.concatenate([rows, guard], axis=1), guarded=True
+    )
+    np.testing.assert_allclose(given, own, rtol=1e-14, atol=0)
+    assert np.sqrt(_gauss.PIVOT_GUARD) ** 2 == _gauss.PIVOT_GUARD  # added exactly

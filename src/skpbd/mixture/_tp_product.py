@@ -237,9 +237,7 @@ def situation_terms(sit: Situation) -> _gmr.GMRTerms:
     log_weights = sit.log_weights
     if sit.reference.ndim == 2:  # one mixture per query
         log_weights = np.broadcast_to(log_weights, sit.factor.shape[:-2])
-    return _gmr.precompute_information(
-        log_weights, sit.factor, sit.reference.shape[-1]
-    )
+    return _gmr.precompute_information(log_weights, sit.factor, sit.reference.shape[-1])
 
 
 def regress(
