@@ -350,13 +350,11 @@ def information_factor(
     except np.linalg.LinAlgError:
         full = None
     # L, the whitened mean and L^{-T}: representable if below _ROOT_LIMIT (NaN
-    # fails); the trailing block, ~sqrt(_AUGMENT_SCALE), is tested with them.
-    # A sum of squares below _ROOT_LIMIT^2 proves it in one BLAS call (tiny
-    # entries square to subnormals: slower, never wrong); what it does not
-    # clear is decided entry by entry.
-    if full is not None and (
-        np.vdot(full, full) < _ROOT_LIMIT**2 or np.abs(full).max() < _ROOT_LIMIT
-    ):
+    # fails both tests); the trailing block, below sqrt(_AUGMENT_SCALE), is
+    # tested with them (a contiguous reduction is 5x faster than one of the
+    # leading columns). Not a dot product: tiny entries (data at scales below
+    # ~1e-50) would square to subnormals, 100x slower.
+    if full is not None and full.max() < _ROOT_LIMIT > -full.min():
         return full[..., :d]
     # A failed or doubtful factorization: the precise error, or the same
     # factors from separate calls (the augmented rows fail for covariances
