@@ -34,13 +34,17 @@ checkout (``PYTHONPATH=<tree>/src``), so two versions compare ratio by ratio:
 With ``--before SRC`` (a checkout's ``src`` folder, e.g. ``/work/wt-before/src``)
 the prediction figures of sections 2 and 3 are also timed on that version,
 imported as ``skpbd_before`` in this process and interleaved with the current
-one, and each prints the ratio current / before (a refactor keeps it <= 1.1).
+one, and each prints the ratio current / before (a refactor keeps it <= 1.1):
+the median of the per-repeat wall-clock ratios and the ratio of the median CPU
+times. On a shared machine set ``OPENBLAS_NUM_THREADS=1`` before the run (the
+CPU time of one thread is then the figure that other processes disturb least).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 import warnings
 
 import numpy as np
@@ -274,7 +278,6 @@ def _dtw_loop(x, y):
     return acc[t1][t2]
 
 
-
 def _prediction_calls(tp, lqr, data):
     """The prediction figures of sections 2 and 3 as calls on one model."""
     t = data.X[:200]
@@ -304,9 +307,31 @@ def _prediction_calls(tp, lqr, data):
             lambda: tp.predict(t, moving, return_cov=True),
             10,
         ),
+        "  the same, mean only (as bench_before.py)": (
+            lambda: tp.predict(t, moving),
+            10,
+        ),
         "tick, constant frames": (tick, 300),
         "tick, moving frames (+ gains)": (moving_tick, 300),
     }
+
+
+def _both_clocks(fns, repeat, number):
+    """Seconds per call of each function by wall clock and by CPU time
+    (``time.process_time``: what a busy machine's other processes do not
+    add), one value per repeat, the functions interleaved repeat by repeat."""
+    for fn in fns.values():
+        fn()
+    wall = {name: [] for name in fns}
+    cpu = {name: [] for name in fns}
+    for _ in range(repeat):
+        for name, fn in fns.items():
+            start, start_cpu = time.perf_counter(), time.process_time()
+            for _ in range(number):
+                fn()
+            cpu[name].append((time.process_time() - start_cpu) / number)
+            wall[name].append((time.perf_counter() - start) / number)
+    return wall, cpu
 
 
 def bench_before(data, local, before, repeat):
@@ -317,15 +342,21 @@ def bench_before(data, local, before, repeat):
         rows = tp.transform(data.X[:5], data.situations[0])
         lqr = package.control.LQRImpedance(control_cost=1e-2).fit(rows)
         calls[name] = _prediction_calls(tp, lqr, data)
+    print(f"  {'':<44} wall (per repeat)   CPU time")
     for figure in calls["ours"]:
         number = calls["ours"][figure][1]
-        times = interleaved(
+        wall, cpu = _both_clocks(
             {name: calls[name][figure][0] for name in calls},
             repeat=max(3 * repeat, 15),
             number=number,
         )
-        ratio = median(times["ours"]) / median(times["before"])
-        print(f"  {figure:<44} current / before {ratio:.2f}  (refactor: <= 1.1)")
+        pairs = zip(wall["ours"], wall["before"], strict=True)
+        per_repeat = median([a / b for a, b in pairs])
+        ratio_cpu = median(cpu["ours"]) / median(cpu["before"])
+        print(
+            f"  {figure:<44} {per_repeat:.2f}                {ratio_cpu:.2f}"
+            "   (refactor: <= 1.1)"
+        )
 
 
 def bench_dtw(data, repeat):
