@@ -10,7 +10,8 @@ new situation with frames ``y -> A_j y + b_j`` a prediction is three calls:
    whitening map ``W_kj = [U_kj^T, -U_kj^T mu_kj]`` (square-root information,
    :func:`skpbd._gauss.whitening_map`; built once after fit,
    :func:`frame_model`), and the whitening map of its image is ``W_kj
-   G_j^{-1}``, ``G_j`` the homogeneous augmented map;
+   G_j^{-1}``, ``G_j`` the homogeneous augmented map (those of all components
+   and frames, and of every query, in one matrix product);
 2. **multiply** (eq. 6.0.6): the whitening maps of the ``P`` frames of a
    component stacked are the whitening map of their product, whose precision
    and information one Cholesky factorization gives,
@@ -24,13 +25,15 @@ The product is translation-equivariant: moving every frame by ``s`` moves the
 product's output mean by ``s`` and leaves every covariance unchanged. It is
 therefore computed about a reference point of the situation, the origin ``b_1``
 of the first frame (the offsets ``b_j - b_1`` are exact when the frames are
-close to each other, whatever ``s``), and the reference is added back to the
+close to each other, whatever ``s``; :func:`skpbd.frames.relative_inverse`
+solves with them), and the reference is added back to the
 output means only at the end (:class:`Situation`). Without it the offsets enter
 the information vectors ``Lambda_j b_j`` and cancel in the mean: a covariance
 error of 16% at ``s = 1e12``.
 
 Memory is ``O(P K Dj^2)`` per situation (``Dj = n_in + D``), times the number of
-queries for per-query (moving) frames.
+queries for per-query (moving) frames, and ``O(P^2 K Dj^2)`` once per fit (the
+block-diagonal whitening maps of :class:`FrameModel`).
 """
 
 from __future__ import annotations
