@@ -83,9 +83,10 @@ def product_of(means, covs):
     inv_l = _gauss.inv_cholesky(_gauss.cholesky(covs))
     maps = _gauss.whitening_map(means, inv_l)  # (..., P, D, D + 1)
     stacked = maps.reshape(maps.shape[:-3] + (-1, d + 1))
-    factor, inv_t = _gauss.information_factor(stacked)
-    return -(inv_t @ factor[..., d, :, None])[..., 0], inv_t @ np.swapaxes(
-        inv_t, -1, -2
+    factor = _gauss.information_factor(stacked)
+    neg_inv_t = factor[..., d + 1 :, :]  # -L^{-T}
+    return (neg_inv_t @ factor[..., d, :, None])[..., 0], neg_inv_t @ np.swapaxes(
+        neg_inv_t, -1, -2
     )
 
 
@@ -161,8 +162,9 @@ def test_information_factor_of_one_gaussian_recovers_it(scale):
     cov = random_spd(rng, 3, d=d) * scale
     mean = rng.normal(size=(3, d)) * np.sqrt(scale)
     inv_chol = np.linalg.inv(np.linalg.cholesky(cov))
-    factor, inv_t = _gauss.information_factor(_gauss.whitening_map(mean, inv_chol))
-    chol = factor[:, :d]
+    factor = _gauss.information_factor(_gauss.whitening_map(mean, inv_chol))
+    assert factor.shape == (3, 2 * d + 1, d)
+    chol, inv_t = factor[:, :d], -factor[:, d + 1 :]
     tol = 1e-10
     np.testing.assert_allclose(
         chol @ np.swapaxes(chol, -1, -2), np.linalg.inv(cov), rtol=tol, atol=0
@@ -192,3 +194,21 @@ def test_information_factor_refuses_what_it_cannot_represent():
         with np.errstate(over="ignore", under="ignore", invalid="ignore"):
             with pytest.raises(ValueError, match="product of Gaussians"):
                 _gauss.information_factor(bad)
+
+
+def test_information_factor_with_the_guard_in_its_rows():
+    """A row [0, ..., 0, sqrt(PIVOT_GUARD)] appended by the caller (guarded)
+    stands for the guard information_factor adds itself: the same factor."""
+    rng = np.random.default_rng(9)
+    means = rng.normal(size=(4, 3, 2))
+    covs = random_spd(rng, 4, 3, d=2)
+    maps = _gauss.whitening_map(means, _gauss.inv_cholesky(_gauss.cholesky(covs)))
+    rows = maps.reshape(4, 6, 3)
+    guard = np.zeros((4, 1, 3))
+    guard[..., 2] = np.sqrt(_gauss.PIVOT_GUARD)
+    own = _gauss.information_factor(rows)
+    given = _gauss.information_factor(
+        np.concatenate([rows, guard], axis=1), guarded=True
+    )
+    np.testing.assert_allclose(given, own, rtol=1e-14, atol=0)
+    assert np.sqrt(_gauss.PIVOT_GUARD) ** 2 == _gauss.PIVOT_GUARD  # added exactly
