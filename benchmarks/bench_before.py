@@ -14,7 +14,10 @@ Run from the repository root::
         [--only SUBSTRING]
 
 Fits run a fixed number of EM iterations (``tol=0``) from the same start, and
-MFA also to convergence (issue 11 replaced its M-step: fewer, dearer iterations).
+MFA also to convergence and to the same likelihood: issue 11 replaced its M-step
+(fewer, dearer iterations), so the two versions stop at different likelihoods;
+"to the current fit's likelihood" times the previous version for the fewest EM
+iterations that reach the bound the current one stops at.
 """
 
 from __future__ import annotations
@@ -56,6 +59,30 @@ def _precisions_init(full: np.ndarray, cov: str) -> np.ndarray:
     if cov == "spherical":
         return np.diagonal(full, axis1=1, axis2=2).mean(axis=1)
     return full[0] if cov == "tied" else full
+
+
+def _current_mfa_bound(Z: np.ndarray) -> float:
+    """The bound the current MFA (diagonal noise, default tol) stops at."""
+    model = skpbd.MFA(4, n_factors=3, random_state=0).fit(Z[:, :2], Z[:, 2:])
+    return model.lower_bound_
+
+
+def _iterations_to_reach(lib, Z: np.ndarray, target: float) -> dict:
+    """``max_iter`` and ``tol=0`` for the fewest EM iterations of ``lib``'s MFA
+    whose bound reaches ``target`` (doubling, then bisection)."""
+
+    def bound(n):
+        model = lib.MFA(4, n_factors=3, max_iter=n, tol=0.0, random_state=0)
+        return model.fit(Z[:, :2], Z[:, 2:]).lower_bound_
+
+    low, high = 1, 8
+    while bound(high) < target and high < 4096:
+        low, high = high, 2 * high
+    while high - low > 1:
+        mid = (low + high) // 2
+        low, high = (mid, high) if bound(mid) < target else (low, mid)
+    print(f"  (before: {high} EM iterations reach the current bound {target:.6f})")
+    return {"max_iter": high, "tol": 0.0}
 
 
 def cases(lib) -> dict[str, object]:
@@ -123,6 +150,10 @@ def cases(lib) -> dict[str, object]:
         out[f"MFA({noise}).fit 5k x 12 to convergence"] = lambda noise=noise: lib.MFA(
             4, n_factors=3, noise=noise, random_state=0
         ).fit(Z[:, :2], Z[:, 2:])
+    same = {} if lib is skpbd else _iterations_to_reach(lib, Z, _current_mfa_bound(Z))
+    out["MFA(diagonal).fit 5k x 12 to the current fit's likelihood"] = lambda: lib.MFA(
+        4, n_factors=3, random_state=0, **same
+    ).fit(Z[:, :2], Z[:, 2:])
     mfa = lib.MFA(4, n_factors=3, random_state=0).fit(Z[:, :2], Z[:, 2:])
     out["MFA.predict(return_cov) 5k"] = lambda: mfa.predict(Z[:, :2], return_cov=True)
     out["MFA.score_samples 5k"] = lambda: mfa.score_samples(Z[:, :2], Z[:, 2:])
