@@ -18,6 +18,8 @@ Numerical conventions (see DESIGN.md):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 LOG_2PI = float(np.log(2.0 * np.pi))
@@ -457,8 +459,8 @@ def cholesky_with_inverse(
         # log-determinants are finite unless an entry overflowed or was infinite.
         step = 2 * d + 1  # the diagonal of the leading block, as a strided view
         pivots = factor.reshape(lead + (4 * d * d,))[..., : d * step : step]
-        log_det = 2.0 * np.log(pivots).sum(axis=-1)
-        if np.isfinite(log_det.sum()):
+        log_det = 2.0 * np.add.reduce(np.log(pivots), axis=-1)
+        if math.isfinite(np.add.reduce(log_det, axis=None)):
             return factor[..., :d, :d], factor[..., d:, :d], log_det
     chol = cholesky(cov, name=name)  # raises with the precise message
     return chol, np.swapaxes(inv_cholesky(chol), -1, -2), log_det_from_cholesky(chol)

@@ -105,7 +105,7 @@ def exp_normalize_columns(
     """
     peak = w.max(axis=0)
     # A finite sum proves every peak finite (the common case, in one call).
-    if not math.isfinite(peak.sum()):
+    if not math.isfinite(np.add.reduce(peak)):
         peak[~np.isfinite(peak)] = 0.0
     w -= peak
     if negligible is None:
@@ -115,7 +115,7 @@ def exp_normalize_columns(
         kept = w > negligible
         np.exp(w, out=w, where=kept)
         np.copyto(w, 0.0, where=~kept)
-    return w.sum(axis=0), peak
+    return np.add.reduce(w, axis=0), peak  # (no ndarray.sum wrapper: ~1 us)
 
 
 def exp_normalize(v: np.ndarray, peak: float) -> np.ndarray:

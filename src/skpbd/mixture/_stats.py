@@ -502,4 +502,4 @@ def m_step(
     cov = _gauss.tikhonov(cov, reg_covar)  # a copy: the statistic is kept
     if eigenvalue_floor is not None:
         cov = _gauss.eigenvalue_floor(cov, eigenvalue_floor)
-    return nk / nk.sum(), stats.location, cov
+    return nk / np.add.reduce(nk), stats.location, cov
