@@ -32,7 +32,7 @@ EPS = float(np.finfo(float).eps)
 # responsibilities by less than 1e-304.
 EXP_FLOOR = -700.0
 
-# Shifted log-values below this are weights of less than e^-40 ~ 4.2e-18 of the
+# Shifted log-values at or below this are weights of at most e^-40 ~ 4.2e-18 of the
 # largest: EM's normalization sets them to zero instead of computing them. Up to
 # 26 of them change a column's sum (at least 1) by less than half an ulp, and
 # numpy's float64 exp costs ~6 ns per element on AVX2 (scalar, measured) where a
