@@ -15,7 +15,6 @@ __all__ = [
     "CANCELLATION_LIMIT",
     "EPS",
     "EXP_FLOOR",
-    "NEGLIGIBLE_LOG",
     "TINY_COUNT",
     "exp_normalize",
     "exp_normalize_columns",
@@ -31,14 +30,6 @@ EPS = float(np.finfo(float).eps)
 # the normalizer by less than K * 1e-304 relative (nothing, in float64) and the
 # responsibilities by less than 1e-304.
 EXP_FLOOR = -700.0
-
-# Shifted log-values at or below this are weights of at most e^-40 ~ 4.2e-18 of the
-# largest: EM's normalization sets them to zero instead of computing them. Up to
-# 26 of them change a column's sum (at least 1) by less than half an ulp, and
-# numpy's float64 exp costs ~6 ns per element on AVX2 (scalar, measured) where a
-# comparison costs a fraction of that; once components separate, most
-# responsibilities are this small (half of them on the TP benchmark).
-NEGLIGIBLE_LOG = -40.0
 
 # Elements of one blocked temporary (2**17 float64 = 1 MiB): a block of samples
 # and its per-component temporaries stay in the L2 cache.
@@ -81,19 +72,13 @@ def shifted_exp(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return e, e.reshape(a.shape[0], -1).sum(axis=1), peak
 
 
-def exp_normalize_columns(
-    w: np.ndarray, negligible: float | None = None
-) -> tuple[np.ndarray, np.ndarray]:
+def exp_normalize_columns(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """In place, ``w <- exp(w - peak)`` for a (K, B) block of log-values.
 
     Parameters
     ----------
     w : ndarray of shape (K, B)
         Log-values, components first; overwritten.
-    negligible : float, optional
-        Shifted log-values at or below it give exactly 0 (not computed; EM
-        passes :data:`NEGLIGIBLE_LOG`). By default they are clipped at
-        :data:`EXP_FLOOR` and computed.
 
     Returns
     -------
@@ -108,13 +93,8 @@ def exp_normalize_columns(
     if not math.isfinite(np.add.reduce(peak)):
         peak[~np.isfinite(peak)] = 0.0
     w -= peak
-    if negligible is None:
-        np.maximum(w, EXP_FLOOR, out=w)
-        np.exp(w, out=w)
-    else:
-        kept = w > negligible
-        np.exp(w, out=w, where=kept)
-        np.copyto(w, 0.0, where=~kept)
+    np.maximum(w, EXP_FLOOR, out=w)
+    np.exp(w, out=w)
     return np.add.reduce(w, axis=0), peak  # (no ndarray.sum wrapper: ~1 us)
 
 

@@ -21,7 +21,7 @@ import threading
 import numpy as np
 
 from .. import _gauss
-from .._numeric import BLOCK_ELEMENTS, NEGLIGIBLE_LOG, exp_normalize_columns
+from .._numeric import BLOCK_ELEMENTS, exp_normalize_columns
 from .._parallel import map_blocks
 from ._stats import FrameData, MomentStats, from_sums, moment_sums
 
@@ -170,7 +170,7 @@ def log_likelihood(data: FrameData, *params: np.ndarray, n_jobs=1):
     out = np.empty(data.n_samples)
 
     def normalize(cols, block):
-        total, peak = exp_normalize_columns(block, NEGLIGIBLE_LOG)
+        total, peak = exp_normalize_columns(block)
         out[cols] = np.log(total) + peak
 
     blocks.run(normalize, None, n_jobs)  # only the log-normalizer is kept
@@ -194,7 +194,7 @@ def e_step(
     resp = data.work("responsibilities", (blocks.n_components, data.n_samples))
 
     def normalize(cols, block):
-        total, peak = exp_normalize_columns(block, NEGLIGIBLE_LOG)
+        total, peak = exp_normalize_columns(block)
         block /= total
         log_norm[cols] = np.log(total) + peak
 
@@ -241,7 +241,7 @@ def e_step_stats(
 
     def normalize(cols, block):
         i = cols.start // step
-        total, peak = exp_normalize_columns(block, NEGLIGIBLE_LOG)
+        total, peak = exp_normalize_columns(block)
         block /= total
         total = np.log(total, out=total)
         log_sums[i] = np.add.reduce(total) + np.add.reduce(peak)

@@ -300,9 +300,7 @@ default='kmeans'
 
     def _weighted_log_prob(self, data):
         """``log pi_k + log N(z | mu_k, Sigma_k)``, (N, K) (eq. 2.0.5)."""
-        return _estep.weighted_log_prob(
-            data, *self._components(), n_jobs=self.n_jobs
-        )
+        return _estep.weighted_log_prob(data, *self._components(), n_jobs=self.n_jobs)
 
     def _log_likelihood(self, data) -> np.ndarray:
         """``log p(z)`` (eq. 2.0.2), (N,)."""

@@ -362,9 +362,7 @@ default='time'
 
     def _weighted_log_prob(self, data):
         """``log pi_k + sum_j log N(z^(j) | mu_k^(j), Sigma_k^(j))``, (N, K)."""
-        return _estep.weighted_log_prob(
-            data, *self._components(), n_jobs=self.n_jobs
-        )
+        return _estep.weighted_log_prob(data, *self._components(), n_jobs=self.n_jobs)
 
     def _e_step(self, data) -> tuple[np.ndarray, np.ndarray]:
         """Log-normalizer (N,) and responsibilities (N, K) (eq. 6.0.1)."""
