@@ -537,32 +537,33 @@ def total_covariance(
     ndarray of shape (B, D_out, D_out)
         Exactly symmetric.
     """
-    total = within.copy()
-    _add_between(h, dev, total)
+    total = np.zeros(within.shape)
+    _between(h, dev, total)
+    total += within  # below the diagonal too (0 + within, not read): one call
     return _symmetric(total, out)
 
 
-def _add_between(h: np.ndarray, dev: np.ndarray, total: np.ndarray) -> None:
-    """``total += sum_i h_i d_i d_i^T`` on the upper triangle, in place.
+def _between(h: np.ndarray, dev: np.ndarray, total: np.ndarray) -> None:
+    """``sum_i h_i d_i d_i^T`` written on the upper triangle of ``total``.
 
     Row ``o`` of the triangle, ``sum_i (h_i d_io) d_ip`` for ``p >= o``, is one
     contraction over the components batched over the queries (D_out calls,
-    half the time of one einsum over all D_out^2 entries for D_out = 3); its
-    entries are contiguous rows of the flattened matrix.
+    half the time of one einsum over all D_out^2 entries for D_out = 3),
+    written straight into the contiguous rows of the flattened matrix.
 
     Parameters
     ----------
     h : ndarray of shape (K, B)
     dev : ndarray of shape (K, D_out, B)
     total : ndarray of shape (D_out * D_out, B)
-        Flattened matrices; the entries below the diagonal are not touched.
+        Flattened matrices, overwritten on and above the diagonal; the entries
+        below it are not touched.
     """
-    k, d_out, b = dev.shape
+    d_out = dev.shape[1]
     weighted = dev * h[:, None, :]
-    part = np.empty((d_out, b))
     for o in range(d_out):
-        np.einsum("kb,kpb->pb", weighted[:, o], dev[:, o:], out=part[: d_out - o])
-        total[o * d_out + o : (o + 1) * d_out] += part[: d_out - o]
+        rows = total[o * d_out + o : (o + 1) * d_out]
+        np.einsum("kb,kpb->pb", weighted[:, o], dev[:, o:], out=rows)
 
 
 def _symmetric(total: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -631,6 +632,7 @@ def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
     cov = np.empty((n, d_out, d_out)) if return_cov else None
     shared = not _per_query(terms)
     work = _BlockWork(terms, min(n, size)) if shared else None
+    upper = np.zeros((d_out * d_out, min(n, size))) if return_cov else None
     with np.errstate(over="ignore", invalid="ignore"):
         for start in range(0, n, size):
             cols = slice(start, start + size)
@@ -639,9 +641,11 @@ def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
             m = np.einsum("kb,kob->ob", h, mu)  # eq. 3.0.8
             mean[cols] = m.T
             if return_cov:
-                total = _within(block, h)
                 mu -= m  # the deviations, in place (mu is a work buffer)
-                _add_between(h, mu, total)  # eq. 3.0.14, centred
+                total = _within(block, h)
+                between = upper[:, : len(m[0])]  # 0 below the diagonal
+                _between(h, mu, between)  # eq. 3.0.14, centred
+                total += between
                 _symmetric(total, out=cov[cols])
     _check_finite(mean)
     if return_cov:

@@ -166,7 +166,9 @@ def wrap_signed(
     diff : ndarray of shape (..., D)
     period : ndarray of shape (D,)
     inv_period : ndarray of shape (D,), optional
-        :func:`inverse_period` of ``period``, when the caller keeps it.
+        :func:`inverse_period` of ``period``, when the caller keeps it (and
+        calls this only with a periodic column: without one the result is
+        ``diff``, computed).
 
     Returns
     -------
@@ -175,8 +177,8 @@ def wrap_signed(
     """
     if inv_period is None:
         inv_period = inverse_period(period)
-    if not inv_period.any():
-        return diff
+        if not inv_period.any():
+            return diff
     # Whole-array arithmetic (no column gather): the inverse period is 0 on
     # non-periodic columns, which then lose exactly 0 * 0.
     return diff - period * np.rint(diff * inv_period)
@@ -222,18 +224,18 @@ def circular_mean(
     if periodic is None:
         periodic = np.flatnonzero(period > 0)
     w = weights[:, None, :]
-    mean = (w * values).sum(axis=0)
+    add = np.add.reduce  # the sums over the first axis, without ndarray.sum's wrapper
+    mean = add(w * values, axis=0)
     if not len(periodic):
         return mean
-    r = period[periodic][:, None]
+    r = period[periodic, None]
     picked = values[:, periodic]
-    theta = (2.0 * np.pi / r) * picked
-    sin = (w * np.sin(theta)).sum(axis=0)
-    cos = (w * np.cos(theta)).sum(axis=0)
-    ref = np.arctan2(sin, cos) * (r / (2.0 * np.pi))
+    theta = picked * (2.0 * np.pi / r)
+    ref = np.arctan2(add(w * np.sin(theta), axis=0), add(w * np.cos(theta), axis=0))
+    ref *= r / (2.0 * np.pi)
     dev = picked - ref
     dev -= r * np.rint(dev / r)
-    circ = np.mod(ref + (w * dev).sum(axis=0), r)
+    circ = np.mod(add(w * dev, axis=0) + ref, r)
     # np.mod rounds tiny negative numbers up to exactly r (as in wrap).
     circ -= r * (circ >= r)
     mean[periodic] = circ
@@ -265,7 +267,7 @@ def lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ndarray of shape (K, N, M)
     """
     if b.shape[1] == 1:  # the lattice [0] (no periodic column here): |a|^2
-        return (a * a).sum(axis=2)[:, :, None]
+        return np.add.reduce(a * a, axis=2, keepdims=True)
     maha = a @ np.swapaxes(b, -1, -2)  # (K, N, M)
     maha *= -2.0
     maha += np.einsum("knd,knd->kn", a, a)[:, :, None]

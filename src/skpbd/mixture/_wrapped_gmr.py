@@ -15,6 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import _gmr
+from .._numeric import exp_normalize, exp_normalize_columns
 from ._wrapped_density import (
     circular_mean,
     inverse_period,
@@ -55,6 +56,10 @@ class WrappedGMRTerms(NamedTuple):
         (eq. 3.2.1), in the kernel's queries-last layout.
     whiten_t : ndarray of shape (K, D_in, D_in)
         ``(L_i^I)^{-T}``, so that ``d @ whiten_t`` whitens row deviations.
+    query_bound : float
+        A ``|xi^I|_inf`` below which no lattice distance can overflow (see
+        :func:`_query_bound`): such a query needs neither the overflow guard nor
+        the finiteness check of :func:`_input_log_weights`.
     """
 
     gmr: _gmr.GMRTerms
@@ -70,6 +75,23 @@ class WrappedGMRTerms(NamedTuple):
     whitened_offsets: np.ndarray
     image_offsets: np.ndarray
     whiten_t: np.ndarray
+    query_bound: float
+
+
+def _query_bound(mean_in, whiten_t, whitened_offsets) -> float:
+    """A ``|x|_inf`` below which every lattice distance of ``x`` is finite.
+
+    The nearest-image deviation is no longer than the plain one, so
+    ``|d|_inf <= |x|_inf + max |mu_i^I|``; its whitened entries are at most
+    ``D_in max |W| |d|_inf``. Below the bound they are under 1e150, and with
+    whitened offsets under 1e150 too every squared distance of
+    :func:`lattice_maha` is finite (with margin for the sums over ``D_in``).
+    """
+    d_in = mean_in.shape[1]
+    scale = d_in * float(np.abs(whiten_t).max())
+    if not (scale > 0 and np.abs(whitened_offsets).max(initial=0.0) < 1e150):
+        return 0.0
+    return max(1e150 / scale - float(np.abs(mean_in).max()), 0.0)
 
 
 def gmr_terms(
@@ -100,6 +122,8 @@ def gmr_terms(
     out_idx = np.asarray(out_idx, dtype=np.intp)
     g = _gmr.precompute(weights, means, covariances, in_idx, out_idx)
     offsets = lattice(period[in_idx], n_tiles)
+    whiten_t = np.ascontiguousarray(np.swapaxes(g.inv_chol_in, -1, -2))
+    whitened_offsets = offsets @ np.swapaxes(g.inv_chol_in, -1, -2)
     return WrappedGMRTerms(
         gmr=g,
         mean_out=np.ascontiguousarray(means[:, out_idx]),
@@ -114,17 +138,18 @@ def gmr_terms(
         ),
         offsets_in=offsets,
         log_const=g.log_const,
-        whitened_offsets=offsets @ np.swapaxes(g.inv_chol_in, -1, -2),
+        whitened_offsets=whitened_offsets,
         image_offsets=(
             means[:, None, out_idx] - offsets @ np.swapaxes(g.slope, -1, -2)
         )[..., None],
-        whiten_t=np.ascontiguousarray(np.swapaxes(g.inv_chol_in, -1, -2)),
+        whiten_t=whiten_t,
+        query_bound=_query_bound(g.mean_in, whiten_t, whitened_offsets),
     )
 
 
 def _input_log_weights(
-    terms: WrappedGMRTerms, x_in: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    terms: WrappedGMRTerms, x_in: np.ndarray, with_marginal: bool = True
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """Weights of eq. 3.2.1, the input log-marginal and the input deviations.
 
     Returns
@@ -132,8 +157,9 @@ def _input_log_weights(
     h : ndarray of shape (K * M_in, N)
         Normalized over components and offsets together (component-major),
         queries last as the kernel takes them.
-    log_marginal : ndarray of shape (N,)
-        ``log P(xi^I)`` under the wrapped input marginal.
+    log_marginal : ndarray of shape (N,) or None
+        ``log P(xi^I)`` under the wrapped input marginal (None unless
+        ``with_marginal``).
     diff : ndarray of shape (K, N, D_in)
         Nearest-image deviations ``wrap(xi^I - mu_i^I)``.
 
@@ -149,18 +175,37 @@ def _input_log_weights(
     diff = x_in[None, :, :] - g.mean_in[:, None, :]
     if terms.periodic_in:  # nearest images (nearest_images, inverse kept)
         diff = wrap_signed(diff, terms.period_in, terms.inv_period_in)
-    with np.errstate(over="ignore", invalid="ignore"):  # refused just below
-        a = diff @ terms.whiten_t
-        maha = lattice_maha(a, terms.whitened_offsets)  # (K, N, M)
-        log_p = terms.log_const[:, None, None] - 0.5 * maha
+    # One query within the bound cannot overflow: no guard and no check (their
+    # cost is a tenth of a control tick); the values are the same either way.
+    values = x_in[0].tolist() if n == 1 else [np.inf]
+    if -terms.query_bound < min(values) <= max(values) < terms.query_bound:
+        log_p = _log_joint(terms, diff)
+        if not with_marginal:  # one query, finite: the one-row normalizer
+            v = log_p.reshape(-1)
+            return exp_normalize(v, max(v.tolist()))[:, None], None, diff
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):  # refused just below
+            log_p = _log_joint(terms, diff)
+        if not np.isfinite(log_p.max(axis=0)).all():
+            raise ValueError(
+                "A query is too far from every component on its non-periodic "
+                "inputs for wrapped GMR (its squared distances overflow float64)."
+            )
     log_p = np.swapaxes(log_p, 1, 2).reshape(k * m, n)
-    if not np.isfinite(log_p.max(axis=0)).all():
-        raise ValueError(
-            "A query is too far from every component on its non-periodic inputs "
-            "for wrapped GMR (its squared distances overflow float64)."
-        )
-    h, log_marginal = _gmr.normalize(log_p)
-    return h, log_marginal, diff
+    if with_marginal:
+        h, log_marginal = _gmr.normalize(log_p)
+        return h, log_marginal, diff
+    total, _ = exp_normalize_columns(log_p)
+    log_p /= total
+    return log_p, None, diff
+
+
+def _log_joint(terms: WrappedGMRTerms, diff: np.ndarray) -> np.ndarray:
+    """``log pi_i + log N(d - v_m | 0, Sigma_i^I)``, (K, N, M), of deviations d."""
+    maha = lattice_maha(diff @ terms.whiten_t, terms.whitened_offsets)
+    maha *= -0.5
+    maha += terms.log_const[:, None, None]
+    return maha
 
 
 def gmr_log_marginal(terms: WrappedGMRTerms, x_in: np.ndarray) -> np.ndarray:
@@ -174,7 +219,7 @@ def _images(terms: WrappedGMRTerms, x_in: np.ndarray) -> tuple[np.ndarray, np.nd
     The GMR kernel's layout (components first, queries last); means in the
     unwrapped chart of each component.
     """
-    h, _, diff = _input_log_weights(terms, x_in)
+    h, _, diff = _input_log_weights(terms, x_in, with_marginal=False)
     k, n, _ = diff.shape
     # eq. 3.2.1: mu_i^O + A_i (d_ni - v_m), d the nearest-image input deviation.
     base = terms.gmr.slope @ np.swapaxes(diff, 1, 2)  # (K, D_out, N)
@@ -243,10 +288,11 @@ def gmr_moments(
     mean = circular_mean(mu, h, terms.period_out, terms.periodic_out)  # (D_out, N)
     if not return_cov:
         return np.ascontiguousarray(mean.T), None
-    k, d_out = terms.mean_out.shape
-    n = mean.shape[1]
+    k = terms.mean_out.shape[0]
     # Each component's images share its Schur complement S_i.
-    h_k = h if h.shape[0] == k else h.reshape(k, -1, n).sum(axis=1)
-    within = terms.gmr.cond_cov.reshape(k, d_out * d_out).T @ h_k
-    dev = wrap_signed(mu - mean, *terms.out_columns)
-    return np.ascontiguousarray(mean.T), _gmr.total_covariance(h, dev, within)
+    h_k = h if h.shape[0] == k else h.reshape(k, -1, h.shape[1]).sum(axis=1)
+    within = terms.gmr.cond_flat.T @ h_k
+    mu -= mean  # the deviations, in place (mu is this call's own array)
+    if len(terms.periodic_out):
+        mu = wrap_signed(mu, *terms.out_columns)
+    return np.ascontiguousarray(mean.T), _gmr.total_covariance(h, mu, within)
