@@ -79,6 +79,12 @@ _BLOCK_ELEMENTS = 2**16
 # einsum's, but above ~300 columns OpenBLAS's small-inner-size kernel is slower.
 _GEMM_COLUMNS = 256
 
+# Queries up to which the between-term of the covariance is one einsum over
+# every entry instead of D_out einsums over the rows of its upper triangle:
+# for a control tick the calls cost more than the entries (one row, D_out = 2:
+# 4.4 us instead of 9.3 us, measured).
+_FEW_QUERIES = 8
+
 _HALF = float(np.sqrt(0.5))
 
 
@@ -549,7 +555,8 @@ def _between(h: np.ndarray, dev: np.ndarray, total: np.ndarray) -> None:
     Row ``o`` of the triangle, ``sum_i (h_i d_io) d_ip`` for ``p >= o``, is one
     contraction over the components batched over the queries (D_out calls,
     half the time of one einsum over all D_out^2 entries for D_out = 3),
-    written straight into the contiguous rows of the flattened matrix.
+    written straight into the contiguous rows of the flattened matrix; up to
+    :data:`_FEW_QUERIES` queries it is that one einsum.
 
     Parameters
     ----------
@@ -557,10 +564,13 @@ def _between(h: np.ndarray, dev: np.ndarray, total: np.ndarray) -> None:
     dev : ndarray of shape (K, D_out, B)
     total : ndarray of shape (D_out * D_out, B)
         Flattened matrices, overwritten on and above the diagonal; the entries
-        below it are not touched.
+        below it are not read (and not touched above :data:`_FEW_QUERIES`).
     """
-    d_out = dev.shape[1]
+    d_out, b = dev.shape[1:]
     weighted = dev * h[:, None, :]
+    if b <= _FEW_QUERIES:  # one call (the lower triangle is computed, not read)
+        np.einsum("kob,kpb->opb", weighted, dev, out=total.reshape(d_out, d_out, b))
+        return
     for o in range(d_out):
         rows = total[o * d_out + o : (o + 1) * d_out]
         np.einsum("kb,kpb->pb", weighted[:, o], dev[:, o:], out=rows)
@@ -643,7 +653,7 @@ def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
             if return_cov:
                 mu -= m  # the deviations, in place (mu is a work buffer)
                 total = _within(block, h)
-                between = upper[:, : len(m[0])]  # 0 below the diagonal
+                between = upper[:, : len(m[0])]  # below the diagonal: not read
                 _between(h, mu, between)  # eq. 3.0.14, centred
                 total += between
                 _symmetric(total, out=cov[cols])

@@ -225,19 +225,22 @@ def circular_mean(
         periodic = np.flatnonzero(period > 0)
     w = weights[:, None, :]
     add = np.add.reduce  # the sums over the first axis, without ndarray.sum's wrapper
-    mean = add(w * values, axis=0)
     if not len(periodic):
-        return mean
+        return add(w * values, axis=0)
+    d = values.shape[1]
     r = period[periodic, None]
     picked = values[:, periodic]
     theta = picked * (2.0 * np.pi / r)
-    ref = np.arctan2(add(w * np.sin(theta), axis=0), add(w * np.cos(theta), axis=0))
+    # The arithmetic means and the resultant vectors in one weighted sum.
+    sums = add(w * np.concatenate([values, np.sin(theta), np.cos(theta)], axis=1), 0)
+    mean, sin, cos = sums[:d], sums[d : d + len(r)], sums[d + len(r) :]
+    ref = np.arctan2(sin, cos)
     ref *= r / (2.0 * np.pi)
     dev = picked - ref
     dev -= r * np.rint(dev / r)
     circ = np.mod(add(w * dev, axis=0) + ref, r)
     # np.mod rounds tiny negative numbers up to exactly r (as in wrap).
-    circ -= r * (circ >= r)
+    np.subtract(circ, r, out=circ, where=circ >= r)
     mean[periodic] = circ
     return mean
 
