@@ -309,10 +309,10 @@ def test_total_covariance_is_the_centred_law_and_exactly_symmetric():
 
 @pytest.mark.parametrize("n", [2, 200, 1224, 1500])
 def test_blocks_of_every_size_match_the_one_row_lane(n, monkeypatch):
-    # Blocks of 300 queries (K = 3, 1 + 2 columns: 9 rows), so that blocks on
-    # both sides of the lift's GEMM/einsum switch and partial last blocks
-    # occur: each query as the one-row lane computes it.
-    monkeypatch.setattr(_gmr, "_BLOCK_ELEMENTS", 9 * 300)
+    # Blocks of 512 queries (K = 3, 1 + 2 columns: 9 rows), so that both
+    # products of the lift (an einsum for 512 columns, a GEMM for the partial
+    # last blocks) occur: each query as the one-row lane computes it.
+    monkeypatch.setattr(_gmr, "_BLOCK_ELEMENTS", 9 * 512)
     model = _scaled_model(1.0)
     x = np.linspace(-3.0, 3.0, n)[:, None]
     mean, cov = model.predict(x, return_cov=True)

@@ -75,9 +75,14 @@ FAR_MAHALANOBIS = 1e8
 # measured 13-15% less CPU than 1024 and less than 2048-2560).
 _BLOCK_ELEMENTS = 2**16
 
-# Queries up to which the lift of a block is a GEMM: its call costs half an
-# einsum's, but above ~300 columns OpenBLAS's small-inner-size kernel is slower.
-_GEMM_COLUMNS = 256
+# Fewest queries in a block (a few numpy calls per block amortized).
+_MIN_BLOCK = 256
+
+# Queries of a block whose lift is an einsum rather than a GEMM: OpenBLAS
+# writes a GEMM's output 2-3x slower when its row stride is a multiple of 4 KiB
+# (cache-set aliasing: 512, 1024, 2048 queries, measured); elsewhere the GEMM
+# takes half the einsum's time (one BLAS thread, K = 10, D_in = 1 and 2).
+_ALIASED_COLUMNS = 512
 
 # Queries up to which the between-term of the covariance is one einsum over
 # every entry instead of D_out einsums over the rows of its upper triangle:
@@ -352,10 +357,9 @@ class _BlockWork:
     are the last column of the matrix and the queries get a row of ones,
     giving every component's halved whitened input and mean (eq. 3.0.5,
     3.0.3). With inner size ``D_in + 1`` (OpenBLAS's GEMM is ~30x slower for
-    inner size 1) the product is a GEMM up to :data:`_GEMM_COLUMNS` queries
-    and an einsum above, where it runs 1.5x faster (measured). The buffers
-    are reused by every block of one call (fresh pages are expensive here,
-    DESIGN.md numerical notes).
+    inner size 1) the product is a GEMM, or an einsum for a multiple of
+    :data:`_ALIASED_COLUMNS` queries. The buffers are reused by every block of
+    one call (fresh pages are expensive here, DESIGN.md numerical notes).
     """
 
     def __init__(self, terms: GMRTerms, size: int):
@@ -372,7 +376,7 @@ class _BlockWork:
         lifted[:d_in] = x.T
         lifted[d_in] = 1.0
         v = self._v[: self.matrix.shape[0] * b].reshape(-1, b)
-        if b <= _GEMM_COLUMNS:
+        if b % _ALIASED_COLUMNS:
             return np.matmul(self.matrix, lifted, out=v)
         return np.einsum("ri,ib->rb", self.matrix, lifted, out=v)
 
@@ -637,7 +641,7 @@ def moments(
 def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
     """:func:`moments` by blocks of queries (:data:`_BLOCK_ELEMENTS`)."""
     (n, d_in), (k, d_out) = x.shape, terms.offset.shape[-2:]
-    size = max(_GEMM_COLUMNS, _BLOCK_ELEMENTS // (k * (d_in + d_out)))
+    size = max(_MIN_BLOCK, _BLOCK_ELEMENTS // (k * (d_in + d_out)))
     mean = np.empty((n, d_out))
     cov = np.empty((n, d_out, d_out)) if return_cov else None
     shared = not _per_query(terms)
