@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from typing import NamedTuple
 
 import numpy as np
@@ -70,10 +71,10 @@ __all__ = [
 FAR_MAHALANOBIS = 1e8
 
 # Elements of a block's lifted inputs and means, (K D_in + K D_out) x block:
-# 2**16 (512 KiB) keeps a block's temporaries near the L2 cache while
-# amortizing the ~30 numpy calls per block (K = 10, D = 1 + 3: 1638 queries,
-# measured 13-15% less CPU than 1024 and less than 2048-2560).
-_BLOCK_ELEMENTS = 2**16
+# 2**17 (1 MiB; K = 10, D = 1 + 3: 3276 queries) amortizes the ~30 numpy calls
+# per block, measured 6-8% less CPU than 2**16 for 10k queries. The block's
+# buffers are kept by the thread between calls (:func:`_kept_buffer`).
+_BLOCK_ELEMENTS = 2**17
 
 # Fewest queries in a block (a few numpy calls per block amortized).
 _MIN_BLOCK = 256
@@ -350,6 +351,34 @@ def _per_query(terms: GMRTerms) -> bool:
     return terms.mean_in.ndim == 3
 
 
+_KEPT = threading.local()
+
+
+def _kept_buffer(n: int, name: str) -> np.ndarray:
+    """A float64 work buffer of ``n`` elements kept by this thread between calls.
+
+    A block's buffers are up to :data:`_BLOCK_ELEMENTS` (1 MiB) each: fresh
+    ones cost page faults whenever the allocator has returned them to the
+    system between calls (measured: 515 faults, +70% CPU, per 10k-query
+    predict after a small fit; none when kept). One buffer per name and
+    thread, as large as the largest block it ran, at most twice
+    :data:`_BLOCK_ELEMENTS` (larger ones are fresh); only a caller that copies
+    its results out before returning may use them (:func:`_moments_blocks`).
+    """
+    if n > 2 * _BLOCK_ELEMENTS:
+        return np.empty(n)
+    buf = getattr(_KEPT, name, None)
+    if buf is None or buf.size < n:
+        buf = np.empty(n)
+        setattr(_KEPT, name, buf)
+    return buf[:n]
+
+
+def _kept(shape: tuple[int, ...], name: str) -> np.ndarray:
+    """:func:`_kept_buffer` as a C-contiguous array of ``shape``."""
+    return _kept_buffer(math.prod(shape), name).reshape(shape)
+
+
 class _BlockWork:
     """The product of shared terms with blocks of queries, and its buffers.
 
@@ -362,12 +391,15 @@ class _BlockWork:
     one call (fresh pages are expensive here, DESIGN.md numerical notes).
     """
 
-    def __init__(self, terms: GMRTerms, size: int):
+    def __init__(self, terms: GMRTerms, size: int, kept: bool = False):
         self.matrix = np.concatenate(
             [terms.stacked, terms.stacked_offset[:, None]], axis=1
         )
-        self._x = np.empty(self.matrix.shape[1] * size)
-        self._v = np.empty(self.matrix.shape[0] * size)
+        x_size, v_size = (n * size for n in self.matrix.shape[::-1])
+        if kept:
+            self._x, self._v = _kept_buffer(x_size, "x"), _kept_buffer(v_size, "v")
+        else:
+            self._x, self._v = np.empty(x_size), np.empty(v_size)
 
     def lift(self, x: np.ndarray) -> np.ndarray:
         """``stacked @ x.T + stacked_offset``, (K * D_in + K * D_out, B)."""
@@ -547,59 +579,73 @@ def total_covariance(
     ndarray of shape (B, D_out, D_out)
         Exactly symmetric.
     """
-    total = np.zeros(within.shape)
-    _between(h, dev, total)
-    total += within  # below the diagonal too (0 + within, not read): one call
+    total = within.copy()
+    _add_between(h, dev, total)
     return _symmetric(total, out)
 
 
-def _between(h: np.ndarray, dev: np.ndarray, total: np.ndarray) -> None:
-    """``sum_i h_i d_i d_i^T`` written on the upper triangle of ``total``.
+def _add_between(
+    h: np.ndarray,
+    dev: np.ndarray,
+    total: np.ndarray,
+    weighted: np.ndarray | None = None,
+) -> None:
+    """``total += sum_i h_i d_i d_i^T`` on the upper triangle, in place.
 
     Row ``o`` of the triangle, ``sum_i (h_i d_io) d_ip`` for ``p >= o``, is one
     contraction over the components batched over the queries (D_out calls,
-    half the time of one einsum over all D_out^2 entries for D_out = 3),
-    written straight into the contiguous rows of the flattened matrix; up to
-    :data:`_FEW_QUERIES` queries it is that one einsum.
+    half the time of one einsum over all D_out^2 entries for D_out = 3); its
+    entries are contiguous rows of the flattened matrix. Up to
+    :data:`_FEW_QUERIES` queries it is that one einsum (fewer calls).
 
     Parameters
     ----------
     h : ndarray of shape (K, B)
     dev : ndarray of shape (K, D_out, B)
     total : ndarray of shape (D_out * D_out, B)
-        Flattened matrices, overwritten on and above the diagonal; the entries
-        below it are not read (and not touched above :data:`_FEW_QUERIES`).
+        Flattened matrices; the entries below the diagonal are not read (and
+        not touched above :data:`_FEW_QUERIES` queries).
+    weighted : ndarray of shape (K, D_out, B), optional
+        A buffer for ``h_i d_i``.
     """
     d_out, b = dev.shape[1:]
-    weighted = dev * h[:, None, :]
-    if b <= _FEW_QUERIES:  # one call (the lower triangle is computed, not read)
-        np.einsum("kob,kpb->opb", weighted, dev, out=total.reshape(d_out, d_out, b))
+    weighted = np.multiply(dev, h[:, None, :], out=weighted)
+    if b <= _FEW_QUERIES:
+        total += np.einsum("kob,kpb->opb", weighted, dev).reshape(d_out * d_out, b)
         return
+    part = np.empty((d_out, b))
     for o in range(d_out):
-        rows = total[o * d_out + o : (o + 1) * d_out]
-        np.einsum("kb,kpb->pb", weighted[:, o], dev[:, o:], out=rows)
+        np.einsum("kb,kpb->pb", weighted[:, o], dev[:, o:], out=part[: d_out - o])
+        total[o * d_out + o : (o + 1) * d_out] += part[: d_out - o]
 
 
-def _symmetric(total: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+def _symmetric(
+    total: np.ndarray, out: np.ndarray | None = None, mirrored: np.ndarray | None = None
+) -> np.ndarray:
     """(B, D, D) matrices from the upper triangles of flattened ones (D * D, B).
 
-    The lower triangle is a copy of the upper: exactly symmetric.
+    The lower triangle is a copy of the upper: exactly symmetric. ``mirrored``
+    (C-contiguous, the shape of ``total``) is an optional buffer.
     """
     b = total.shape[1]
     d = math.isqrt(len(total))
     if out is None:
         out = np.empty((b, d, d))
-    out[...] = total[_mirror(d)].T.reshape(b, d, d)
+    # mode="clip" (the indices are in range): "raise" would buffer the output.
+    mirrored = np.take(total, _mirror(d), axis=0, out=mirrored, mode="clip")
+    out[...] = mirrored.T.reshape(b, d, d)
     return out
 
 
-def _within(terms: GMRTerms, h: np.ndarray) -> np.ndarray:
-    """``sum_i h_i Sigma_i^O`` flattened, (D_out * D_out, B)."""
+def _within(
+    terms: GMRTerms, h: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
+    """``sum_i h_i Sigma_i^O`` flattened, (D_out * D_out, B), into ``out``."""
     cov = terms.cond_cov
     k, d_out = cov.shape[-3], cov.shape[-1]
     if terms.cond_flat is not None:
-        return terms.cond_flat.T @ h
-    return np.einsum("kb,bkq->qb", h, cov.reshape(-1, k, d_out * d_out))
+        return np.matmul(terms.cond_flat.T, h, out=out)
+    return np.einsum("kb,bkq->qb", h, cov.reshape(-1, k, d_out * d_out), out=out)
 
 
 def _check_finite(values: np.ndarray) -> None:
@@ -645,8 +691,8 @@ def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
     mean = np.empty((n, d_out))
     cov = np.empty((n, d_out, d_out)) if return_cov else None
     shared = not _per_query(terms)
-    work = _BlockWork(terms, min(n, size)) if shared else None
-    upper = np.zeros((d_out * d_out, min(n, size))) if return_cov else None
+    work = _BlockWork(terms, min(n, size), kept=True) if shared else None
+    dd = d_out * d_out
     with np.errstate(over="ignore", invalid="ignore"):
         for start in range(0, n, size):
             cols = slice(start, start + size)
@@ -655,12 +701,12 @@ def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
             m = np.einsum("kb,kob->ob", h, mu)  # eq. 3.0.8
             mean[cols] = m.T
             if return_cov:
+                b = len(m[0])
                 mu -= m  # the deviations, in place (mu is a work buffer)
-                total = _within(block, h)
-                between = upper[:, : len(m[0])]  # below the diagonal: not read
-                _between(h, mu, between)  # eq. 3.0.14, centred
-                total += between
-                _symmetric(total, out=cov[cols])
+                total = _within(block, h, _kept((dd, b), "within"))
+                weighted = _kept((k, d_out, b), "weighted")
+                _add_between(h, mu, total, weighted)  # eq. 3.0.14, centred
+                _symmetric(total, cov[cols], _kept((dd, b), "mirror"))
     _check_finite(mean)
     if return_cov:
         _check_finite(cov)
