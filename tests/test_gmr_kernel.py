@@ -321,3 +321,29 @@ def test_blocks_of_every_size_match_the_one_row_lane(n, monkeypatch):
         np.testing.assert_allclose(mean[i], m1[0], rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(cov[i], c1[0], rtol=1e-12, atol=1e-14)
         np.testing.assert_array_equal(cov[i], cov[i].T)
+
+
+def test_kept_block_buffers_are_per_thread_and_not_returned(monkeypatch):
+    # The batch kernel keeps its block buffers per thread between calls
+    # (_gmr._kept_buffer): results are copies (a later call leaves them), and
+    # models predicting in several threads at once get their serial answers.
+    from concurrent.futures import ThreadPoolExecutor
+
+    monkeypatch.setattr(_gmr, "_BLOCK_ELEMENTS", 9 * 300)
+    models = [_scaled_model(c) for c in (1e-3, 1.0, 1e3)]
+    x = np.linspace(-3.0, 3.0, 4000)[:, None]
+    want = [m.predict(x * np.sqrt(c), return_cov=True) for m, c in
+            zip(models, (1e-3, 1.0, 1e3), strict=True)]  # fmt: skip
+    kept = [w[1].copy() for w in want]
+    models[0].predict(-x, return_cov=True)
+    for w, k in zip(want, kept, strict=True):
+        np.testing.assert_array_equal(w[1], k)
+
+    def run(i):
+        return models[i % 3].predict(x * np.sqrt((1e-3, 1.0, 1e3)[i % 3]), True)
+
+    with ThreadPoolExecutor(3) as pool:
+        got = list(pool.map(run, range(12)))
+    for i, (mean, cov) in enumerate(got):
+        np.testing.assert_allclose(mean, want[i % 3][0], rtol=1e-13)
+        np.testing.assert_allclose(cov, want[i % 3][1], rtol=1e-13)

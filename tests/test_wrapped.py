@@ -635,3 +635,38 @@ def test_density_model_predict_proba_sums_over_the_lattice():
     labels = proba.argmax(1)
     assert len(set(labels[:100])) == 1 and len(set(labels[100:])) == 1
     assert labels[0] != labels[150]
+
+
+@pytest.mark.parametrize("c", [1e-200, 1e-100, 1e-20, 1.0, 1e20, 1e100, 1e200])
+def test_one_row_lane_matches_the_batch_at_every_scale(c):
+    # A one-row query below the terms' query bound skips the overflow guard
+    # and the finiteness check, and normalizes with the one-row normalizer: at
+    # every scale of the non-periodic columns, and on both sides of the bound,
+    # it gives the batch's answer (or the batch's refusal).
+    rng = np.random.default_rng(31)
+    a = rng.normal(size=(3, 3, 3))
+    scale = np.array([np.sqrt(c), 0.3, np.sqrt(c)])  # column 1: an angle
+    covs = (a @ np.swapaxes(a, 1, 2) + 0.3 * np.eye(3)) * np.outer(scale, scale)
+    means = rng.normal(size=(3, 3)) * scale
+    means[:, 1] = rng.uniform(0, TWO_PI, 3)
+    terms = gmr_terms(
+        np.array([0.2, 0.5, 0.3]), means, covs, np.array([0.0, TWO_PI, 0.0]), 1,
+        [0], [1, 2],
+    )  # fmt: skip
+    sd = np.sqrt(c)
+    near = sd * np.array([0.0, 0.3, -1.7, 30.0, 1e3])
+    assert (np.abs(near) < terms.query_bound).all()  # the lane is exercised
+    queries = np.r_[near, 1e-200, -1e-100, 1.0, 1e100, 1e154, -1e200]
+    anchor = means[1, 0]
+    for q in queries:
+        pair = np.array([[q], [anchor]])
+        try:
+            mean, cov = gmr_moments(terms, pair)
+        except ValueError:
+            with pytest.raises(ValueError, match="too far"):
+                gmr_moments(terms, pair[:1])
+            continue
+        m1, c1 = gmr_moments(terms, pair[:1])
+        assert_allclose(m1[0], mean[0], rtol=1e-12, atol=1e-14 * np.abs(mean[0]).max())
+        assert_allclose(c1[0], cov[0], rtol=1e-12, atol=1e-14 * np.abs(cov[0]).max())
+        assert_array_equal(c1[0], c1[0].T)
