@@ -194,6 +194,7 @@ def circular_mean(
     weights: np.ndarray,
     period: np.ndarray,
     periodic: np.ndarray | None = None,
+    columns: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Weighted means over the first axis that respect the wrap on periodic columns.
 
@@ -215,6 +216,9 @@ def circular_mean(
     period : ndarray of shape (D,)
     periodic : ndarray of int, optional
         ``np.flatnonzero(period > 0)``, when the caller keeps it.
+    columns : tuple of three ndarrays of shape (P, 1), optional
+        :func:`periodic_columns` of ``period`` and ``periodic``, when the
+        caller keeps them.
 
     Returns
     -------
@@ -228,14 +232,14 @@ def circular_mean(
     if not len(periodic):
         return add(w * values, axis=0)
     d = values.shape[1]
-    r = period[periodic, None]
+    r, to_angle, to_value = columns or periodic_columns(period, periodic)
     picked = values[:, periodic]
-    theta = picked * (2.0 * np.pi / r)
+    theta = picked * to_angle
     # The arithmetic means and the resultant vectors in one weighted sum.
     sums = add(w * np.concatenate([values, np.sin(theta), np.cos(theta)], axis=1), 0)
     mean, sin, cos = sums[:d], sums[d : d + len(r)], sums[d + len(r) :]
     ref = np.arctan2(sin, cos)
-    ref *= r / (2.0 * np.pi)
+    ref *= to_value
     dev = picked - ref
     dev -= r * np.rint(dev / r)
     circ = np.mod(add(w * dev, axis=0) + ref, r)
@@ -243,6 +247,14 @@ def circular_mean(
     np.subtract(circ, r, out=circ, where=circ >= r)
     mean[periodic] = circ
     return mean
+
+
+def periodic_columns(
+    period: np.ndarray, periodic: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``r``, ``2 pi / r`` and ``r / (2 pi)`` of the periodic columns, (P, 1) each."""
+    r = period[periodic, None]
+    return r, 2.0 * np.pi / r, r / (2.0 * np.pi)
 
 
 def nearest_images(data: np.ndarray, ref: np.ndarray, period: np.ndarray) -> np.ndarray:

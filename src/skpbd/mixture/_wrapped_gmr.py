@@ -21,6 +21,7 @@ from ._wrapped_density import (
     inverse_period,
     lattice,
     lattice_maha,
+    periodic_columns,
     wrap_signed,
 )
 
@@ -42,6 +43,8 @@ class WrappedGMRTerms(NamedTuple):
         Whether any input is periodic (else the input lattice is ``[0]``).
     periodic_out : ndarray of int
         Indices of the periodic outputs.
+    circular_columns : tuple of three ndarrays of shape (P_out, 1)
+        Their :func:`periodic_columns`, for :func:`circular_mean`.
     out_columns : tuple of two ndarrays of shape (D_out, 1)
         ``period_out`` and its :func:`inverse_period` as columns, for deviations in
         the kernel's (..., D_out, N) layout.
@@ -69,6 +72,7 @@ class WrappedGMRTerms(NamedTuple):
     inv_period_in: np.ndarray
     periodic_in: bool
     periodic_out: np.ndarray
+    circular_columns: tuple[np.ndarray, np.ndarray, np.ndarray]
     out_columns: tuple[np.ndarray, np.ndarray]
     offsets_in: np.ndarray
     log_const: np.ndarray
@@ -124,6 +128,7 @@ def gmr_terms(
     offsets = lattice(period[in_idx], n_tiles)
     whiten_t = np.ascontiguousarray(np.swapaxes(g.inv_chol_in, -1, -2))
     whitened_offsets = offsets @ np.swapaxes(g.inv_chol_in, -1, -2)
+    periodic_out = np.flatnonzero(period[out_idx] > 0)
     return WrappedGMRTerms(
         gmr=g,
         mean_out=np.ascontiguousarray(means[:, out_idx]),
@@ -131,7 +136,8 @@ def gmr_terms(
         period_out=period[out_idx],
         inv_period_in=inverse_period(period[in_idx]),
         periodic_in=bool((period[in_idx] > 0).any()),
-        periodic_out=np.flatnonzero(period[out_idx] > 0),
+        periodic_out=periodic_out,
+        circular_columns=periodic_columns(period[out_idx], periodic_out),
         out_columns=(
             period[out_idx][:, None],
             inverse_period(period[out_idx])[:, None],
@@ -285,7 +291,9 @@ def gmr_moments(
     cov : ndarray of shape (N, D_out, D_out) or None
     """
     h, mu = _images(terms, x_in)  # (K M, N), (K M, D_out, N)
-    mean = circular_mean(mu, h, terms.period_out, terms.periodic_out)  # (D_out, N)
+    mean = circular_mean(  # (D_out, N)
+        mu, h, terms.period_out, terms.periodic_out, terms.circular_columns
+    )
     if not return_cov:
         return np.ascontiguousarray(mean.T), None
     k = terms.mean_out.shape[0]
