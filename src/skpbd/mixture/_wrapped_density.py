@@ -262,7 +262,11 @@ def nearest_images(data: np.ndarray, ref: np.ndarray, period: np.ndarray) -> np.
     return wrap_signed(data[None, :, :] - ref[:, None, :], period)
 
 
-def lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def lattice_maha(
+    a: np.ndarray,
+    b: np.ndarray,
+    parts: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
     """Mahalanobis distances of every lattice image, ``|L_k^{-1}(d_nk - v_m)|^2``.
 
     Expanded as ``|a|^2 - 2 a.b + |b|^2`` with the whitened deviations
@@ -276,6 +280,8 @@ def lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ----------
     a : ndarray of shape (K, N, D)
     b : ndarray of shape (K, M, D)
+    parts : tuple of two ndarrays, optional
+        :func:`lattice_parts` of ``b``, when the caller keeps them.
 
     Returns
     -------
@@ -283,11 +289,20 @@ def lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """
     if b.shape[1] == 1:  # the lattice [0] (no periodic column here): |a|^2
         return np.add.reduce(a * a, axis=2, keepdims=True)
-    maha = a @ np.swapaxes(b, -1, -2)  # (K, N, M)
-    maha *= -2.0
+    neg2_bt, b_sq = parts or lattice_parts(b)
+    maha = a @ neg2_bt  # (K, N, M)
     maha += np.einsum("knd,knd->kn", a, a)[:, :, None]
-    maha += np.einsum("kmd,kmd->km", b, b)[:, None, :]
+    maha += b_sq
     return np.maximum(maha, 0.0, out=maha)
+
+
+def lattice_parts(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What :func:`lattice_maha` needs of the whitened offsets ``b`` (K, M, D) alone.
+
+    ``-2 b^T`` (K, D, M) (the factor is exact: ``a @ (-2 b^T)`` is ``-2 (a @
+    b^T)`` bit for bit) and ``|b|^2`` (K, 1, M).
+    """
+    return -2.0 * np.swapaxes(b, -1, -2), np.einsum("kmd,kmd->km", b, b)[:, None, :]
 
 
 def wrapped_log_prob(

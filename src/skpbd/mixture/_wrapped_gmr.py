@@ -21,6 +21,7 @@ from ._wrapped_density import (
     inverse_period,
     lattice,
     lattice_maha,
+    lattice_parts,
     periodic_columns,
     wrap_signed,
 )
@@ -54,6 +55,8 @@ class WrappedGMRTerms(NamedTuple):
         ``log pi_i - log|Sigma_i^I| / 2 - D_in log(2 pi) / 2``.
     whitened_offsets : ndarray of shape (K, M_in, D_in)
         ``(L_i^I)^{-1} v_m``.
+    offset_parts : tuple of two ndarrays
+        Their :func:`lattice_parts`, for :func:`lattice_maha`.
     image_offsets : ndarray of shape (K, M_in, D_out, 1)
         ``mu_i^O - A_i v_m``: the image means are ``A_i d + image_offsets``
         (eq. 3.2.1), in the kernel's queries-last layout.
@@ -77,6 +80,7 @@ class WrappedGMRTerms(NamedTuple):
     offsets_in: np.ndarray
     log_const: np.ndarray
     whitened_offsets: np.ndarray
+    offset_parts: tuple[np.ndarray, np.ndarray]
     image_offsets: np.ndarray
     whiten_t: np.ndarray
     query_bound: float
@@ -145,6 +149,7 @@ def gmr_terms(
         offsets_in=offsets,
         log_const=g.log_const,
         whitened_offsets=whitened_offsets,
+        offset_parts=lattice_parts(whitened_offsets),
         image_offsets=(
             means[:, None, out_idx] - offsets @ np.swapaxes(g.slope, -1, -2)
         )[..., None],
@@ -208,7 +213,8 @@ def _input_log_weights(
 
 def _log_joint(terms: WrappedGMRTerms, diff: np.ndarray) -> np.ndarray:
     """``log pi_i + log N(d - v_m | 0, Sigma_i^I)``, (K, N, M), of deviations d."""
-    maha = lattice_maha(diff @ terms.whiten_t, terms.whitened_offsets)
+    a = diff @ terms.whiten_t
+    maha = lattice_maha(a, terms.whitened_offsets, terms.offset_parts)
     maha *= -0.5
     maha += terms.log_const[:, None, None]
     return maha
