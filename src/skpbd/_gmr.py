@@ -71,10 +71,11 @@ __all__ = [
 FAR_MAHALANOBIS = 1e8
 
 # Elements of a block's lifted inputs and means, (K D_in + K D_out) x block:
-# 2**17 (1 MiB; K = 10, D = 1 + 3: 3276 queries) amortizes the ~30 numpy calls
-# per block, measured 6-8% less CPU than 2**16 for 10k queries. The block's
+# 2**18 (2 MiB; K = 10, D = 1 + 3: 6553 queries) amortizes the ~30 numpy calls
+# per block: for 10k queries 6-8% less CPU than 2**17 and 12-15% less than
+# 2**16 (measured, interleaved), the caches notwithstanding. The block's
 # buffers are kept by the thread between calls (:func:`_kept_buffer`).
-_BLOCK_ELEMENTS = 2**17
+_BLOCK_ELEMENTS = 2**18
 
 # Fewest queries in a block (a few numpy calls per block amortized).
 _MIN_BLOCK = 256
@@ -357,26 +358,24 @@ _KEPT = threading.local()
 def _kept_buffer(n: int, name: str) -> np.ndarray:
     """A float64 work buffer of ``n`` elements kept by this thread between calls.
 
-    A block's buffers are up to :data:`_BLOCK_ELEMENTS` (1 MiB) each: fresh
+    A block's buffers are up to :data:`_BLOCK_ELEMENTS` (2 MiB) each: fresh
     ones cost page faults whenever the allocator has returned them to the
-    system between calls (measured: 515 faults, +70% CPU, per 10k-query
-    predict after a small fit; none when kept). One buffer per name and
-    thread, as large as the largest block it ran, at most twice
-    :data:`_BLOCK_ELEMENTS` (larger ones are fresh); only a caller that copies
-    its results out before returning may use them (:func:`_moments_blocks`).
+    system between calls (measured with blocks of 2**17: 515 faults, +70% CPU,
+    per 10k-query predict after a small fit; none when kept). One buffer per
+    name and thread, as large as the largest block it ran and at most twice
+    :data:`_BLOCK_ELEMENTS` (larger ones are fresh): up to ~5 MiB per thread
+    that predicted (K = 10, D = 1 + 3). Buffers under 128 KiB (glibc's
+    smallest threshold for mapping fresh pages) are fresh: they come from the
+    heap without faults. Only a caller that copies its results out before
+    returning may use them (:func:`_moments_blocks`).
     """
-    if n > 2 * _BLOCK_ELEMENTS:
+    if not 2**14 <= n <= 2 * _BLOCK_ELEMENTS:  # small ones: fresh (no faults)
         return np.empty(n)
     buf = getattr(_KEPT, name, None)
     if buf is None or buf.size < n:
         buf = np.empty(n)
         setattr(_KEPT, name, buf)
     return buf[:n]
-
-
-def _kept(shape: tuple[int, ...], name: str) -> np.ndarray:
-    """:func:`_kept_buffer` as a C-contiguous array of ``shape``."""
-    return _kept_buffer(math.prod(shape), name).reshape(shape)
 
 
 class _BlockWork:
@@ -692,7 +691,10 @@ def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
     cov = np.empty((n, d_out, d_out)) if return_cov else None
     shared = not _per_query(terms)
     work = _BlockWork(terms, min(n, size), kept=True) if shared else None
-    dd = d_out * d_out
+    dd, most = d_out * d_out, min(n, size)
+    if return_cov:  # flat buffers for every block of the call
+        within, mirrored = _kept_buffer(dd * most, "w"), _kept_buffer(dd * most, "m")
+        weighted = _kept_buffer(k * d_out * most, "hd")
     with np.errstate(over="ignore", invalid="ignore"):
         for start in range(0, n, size):
             cols = slice(start, start + size)
@@ -703,10 +705,10 @@ def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
             if return_cov:
                 b = len(m[0])
                 mu -= m  # the deviations, in place (mu is a work buffer)
-                total = _within(block, h, _kept((dd, b), "within"))
-                weighted = _kept((k, d_out, b), "weighted")
-                _add_between(h, mu, total, weighted)  # eq. 3.0.14, centred
-                _symmetric(total, cov[cols], _kept((dd, b), "mirror"))
+                total = _within(block, h, within[: dd * b].reshape(dd, b))
+                hd = weighted[: k * d_out * b].reshape(k, d_out, b)
+                _add_between(h, mu, total, hd)  # eq. 3.0.14, centred
+                _symmetric(total, cov[cols], mirrored[: dd * b].reshape(dd, b))
     _check_finite(mean)
     if return_cov:
         _check_finite(cov)
