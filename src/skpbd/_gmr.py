@@ -41,6 +41,7 @@ mixtures row by row.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import threading
@@ -50,6 +51,7 @@ import numpy as np
 
 from . import _gauss
 from ._numeric import EXP_FLOOR, exp_normalize, exp_normalize_columns
+from ._parallel import single_threaded_blas
 
 __all__ = [
     "FAR_MAHALANOBIS",
@@ -695,7 +697,11 @@ def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
     if return_cov:  # flat buffers for every block of the call
         within, mirrored = _kept_buffer(dd * most, "w"), _kept_buffer(dd * most, "m")
         weighted = _kept_buffer(k * d_out * most, "hd")
-    with np.errstate(over="ignore", invalid="ignore"):
+    # The products are thin (inner size D_in + 1 or K): BLAS threads gain
+    # nothing on them and wait for a core another process holds (measured:
+    # 10k queries 3x slower on two threads under load); the limit costs ~8 us.
+    blas = single_threaded_blas() if n > _MIN_BLOCK else contextlib.nullcontext()
+    with blas, np.errstate(over="ignore", invalid="ignore"):
         for start in range(0, n, size):
             cols = slice(start, start + size)
             block = terms if shared else _take(terms, cols)
