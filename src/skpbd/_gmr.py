@@ -41,14 +41,17 @@ mixtures row by row.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
+import threading
 from typing import NamedTuple
 
 import numpy as np
 
 from . import _gauss
 from ._numeric import EXP_FLOOR, exp_normalize, exp_normalize_columns
+from ._parallel import single_threaded_blas
 
 __all__ = [
     "FAR_MAHALANOBIS",
@@ -70,14 +73,26 @@ __all__ = [
 FAR_MAHALANOBIS = 1e8
 
 # Elements of a block's lifted inputs and means, (K D_in + K D_out) x block:
-# 2**16 (512 KiB) keeps a block's temporaries near the L2 cache while
-# amortizing the ~30 numpy calls per block (K = 10, D = 1 + 3: 1638 queries,
-# measured 13-15% less CPU than 1024 and less than 2048-2560).
-_BLOCK_ELEMENTS = 2**16
+# 2**18 (2 MiB; K = 10, D = 1 + 3: 6553 queries) amortizes the ~30 numpy calls
+# per block: for 10k queries 6-8% less CPU than 2**17 and 12-15% less than
+# 2**16 (measured, interleaved), the caches notwithstanding. The block's
+# buffers are kept by the thread between calls (:func:`_kept_buffer`).
+_BLOCK_ELEMENTS = 2**18
 
-# Queries up to which the lift of a block is a GEMM: its call costs half an
-# einsum's, but above ~300 columns OpenBLAS's small-inner-size kernel is slower.
-_GEMM_COLUMNS = 256
+# Fewest queries in a block (a few numpy calls per block amortized).
+_MIN_BLOCK = 256
+
+# Queries of a block whose lift is an einsum rather than a GEMM: OpenBLAS
+# writes a GEMM's output 2-3x slower when its row stride is a multiple of 4 KiB
+# (cache-set aliasing: 512, 1024, 2048 queries, measured); elsewhere the GEMM
+# takes half the einsum's time (one BLAS thread, K = 10, D_in = 1 and 2).
+_ALIASED_COLUMNS = 512
+
+# Queries up to which the between-term of the covariance is one einsum over
+# every entry instead of D_out einsums over the rows of its upper triangle:
+# for a control tick the calls cost more than the entries (one row, D_out = 2:
+# 4.4 us instead of 9.3 us, measured).
+_FEW_QUERIES = 8
 
 _HALF = float(np.sqrt(0.5))
 
@@ -340,6 +355,32 @@ def _per_query(terms: GMRTerms) -> bool:
     return terms.mean_in.ndim == 3
 
 
+_KEPT = threading.local()
+
+
+def _kept_buffer(n: int, name: str) -> np.ndarray:
+    """A float64 work buffer of ``n`` elements kept by this thread between calls.
+
+    A block's buffers are up to :data:`_BLOCK_ELEMENTS` (2 MiB) each: fresh
+    ones cost page faults whenever the allocator has returned them to the
+    system between calls (measured with blocks of 2**17: 515 faults, +70% CPU,
+    per 10k-query predict after a small fit; none when kept). One buffer per
+    name and thread, as large as the largest block it ran and at most twice
+    :data:`_BLOCK_ELEMENTS` (larger ones are fresh): up to ~5 MiB per thread
+    that predicted (K = 10, D = 1 + 3). Buffers under 128 KiB (glibc's
+    smallest threshold for mapping fresh pages) are fresh: they come from the
+    heap without faults. Only a caller that copies its results out before
+    returning may use them (:func:`_moments_blocks`).
+    """
+    if not 2**14 <= n <= 2 * _BLOCK_ELEMENTS:  # small ones: fresh (no faults)
+        return np.empty(n)
+    buf = getattr(_KEPT, name, None)
+    if buf is None or buf.size < n:
+        buf = np.empty(n)
+        setattr(_KEPT, name, buf)
+    return buf[:n]
+
+
 class _BlockWork:
     """The product of shared terms with blocks of queries, and its buffers.
 
@@ -347,18 +388,20 @@ class _BlockWork:
     are the last column of the matrix and the queries get a row of ones,
     giving every component's halved whitened input and mean (eq. 3.0.5,
     3.0.3). With inner size ``D_in + 1`` (OpenBLAS's GEMM is ~30x slower for
-    inner size 1) the product is a GEMM up to :data:`_GEMM_COLUMNS` queries
-    and an einsum above, where it runs 1.5x faster (measured). The buffers
-    are reused by every block of one call (fresh pages are expensive here,
-    DESIGN.md numerical notes).
+    inner size 1) the product is a GEMM, or an einsum for a multiple of
+    :data:`_ALIASED_COLUMNS` queries. The buffers are reused by every block of
+    one call (fresh pages are expensive here, DESIGN.md numerical notes).
     """
 
-    def __init__(self, terms: GMRTerms, size: int):
+    def __init__(self, terms: GMRTerms, size: int, kept: bool = False):
         self.matrix = np.concatenate(
             [terms.stacked, terms.stacked_offset[:, None]], axis=1
         )
-        self._x = np.empty(self.matrix.shape[1] * size)
-        self._v = np.empty(self.matrix.shape[0] * size)
+        x_size, v_size = (n * size for n in self.matrix.shape[::-1])
+        if kept:
+            self._x, self._v = _kept_buffer(x_size, "x"), _kept_buffer(v_size, "v")
+        else:
+            self._x, self._v = np.empty(x_size), np.empty(v_size)
 
     def lift(self, x: np.ndarray) -> np.ndarray:
         """``stacked @ x.T + stacked_offset``, (K * D_in + K * D_out, B)."""
@@ -367,7 +410,7 @@ class _BlockWork:
         lifted[:d_in] = x.T
         lifted[d_in] = 1.0
         v = self._v[: self.matrix.shape[0] * b].reshape(-1, b)
-        if b <= _GEMM_COLUMNS:
+        if b % _ALIASED_COLUMNS:
             return np.matmul(self.matrix, lifted, out=v)
         return np.einsum("ri,ib->rb", self.matrix, lifted, out=v)
 
@@ -543,49 +586,68 @@ def total_covariance(
     return _symmetric(total, out)
 
 
-def _add_between(h: np.ndarray, dev: np.ndarray, total: np.ndarray) -> None:
+def _add_between(
+    h: np.ndarray,
+    dev: np.ndarray,
+    total: np.ndarray,
+    weighted: np.ndarray | None = None,
+) -> None:
     """``total += sum_i h_i d_i d_i^T`` on the upper triangle, in place.
 
     Row ``o`` of the triangle, ``sum_i (h_i d_io) d_ip`` for ``p >= o``, is one
     contraction over the components batched over the queries (D_out calls,
     half the time of one einsum over all D_out^2 entries for D_out = 3); its
-    entries are contiguous rows of the flattened matrix.
+    entries are contiguous rows of the flattened matrix. Up to
+    :data:`_FEW_QUERIES` queries it is that one einsum (fewer calls).
 
     Parameters
     ----------
     h : ndarray of shape (K, B)
     dev : ndarray of shape (K, D_out, B)
     total : ndarray of shape (D_out * D_out, B)
-        Flattened matrices; the entries below the diagonal are not touched.
+        Flattened matrices; the entries below the diagonal are not read (and
+        not touched above :data:`_FEW_QUERIES` queries).
+    weighted : ndarray of shape (K, D_out, B), optional
+        A buffer for ``h_i d_i``.
     """
-    k, d_out, b = dev.shape
-    weighted = dev * h[:, None, :]
+    d_out, b = dev.shape[1:]
+    weighted = np.multiply(dev, h[:, None, :], out=weighted)
+    if b <= _FEW_QUERIES:
+        total += np.einsum("kob,kpb->opb", weighted, dev).reshape(d_out * d_out, b)
+        return
     part = np.empty((d_out, b))
     for o in range(d_out):
         np.einsum("kb,kpb->pb", weighted[:, o], dev[:, o:], out=part[: d_out - o])
         total[o * d_out + o : (o + 1) * d_out] += part[: d_out - o]
 
 
-def _symmetric(total: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+def _symmetric(
+    total: np.ndarray, out: np.ndarray | None = None, mirrored: np.ndarray | None = None
+) -> np.ndarray:
     """(B, D, D) matrices from the upper triangles of flattened ones (D * D, B).
 
-    The lower triangle is a copy of the upper: exactly symmetric.
+    The lower triangle is a copy of the upper: exactly symmetric. ``mirrored``
+    (C-contiguous, the shape of ``total``) is an optional buffer.
     """
     b = total.shape[1]
     d = math.isqrt(len(total))
     if out is None:
         out = np.empty((b, d, d))
-    out[...] = total[_mirror(d)].T.reshape(b, d, d)
+    # mode="clip" (the indices are in range): "raise" would buffer the output.
+    mirrored = np.take(total, _mirror(d), axis=0, out=mirrored, mode="clip")
+    out[...] = mirrored.T.reshape(b, d, d)
     return out
 
 
-def _within(terms: GMRTerms, h: np.ndarray) -> np.ndarray:
-    """``sum_i h_i Sigma_i^O`` flattened, (D_out * D_out, B)."""
+def _within(
+    terms: GMRTerms, h: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
+    """``sum_i h_i Sigma_i^O`` flattened, (D_out * D_out, B), into ``out``."""
     cov = terms.cond_cov
     k, d_out = cov.shape[-3], cov.shape[-1]
     if terms.cond_flat is not None:
-        return terms.cond_flat.T @ h
-    return np.einsum("kb,bkq->qb", h, cov.reshape(-1, k, d_out * d_out))
+        return np.matmul(terms.cond_flat.T, h, out=out)
+    return np.einsum("kb,bkq->qb", h, cov.reshape(-1, k, d_out * d_out), out=out)
 
 
 def _check_finite(values: np.ndarray) -> None:
@@ -627,12 +689,20 @@ def moments(
 def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
     """:func:`moments` by blocks of queries (:data:`_BLOCK_ELEMENTS`)."""
     (n, d_in), (k, d_out) = x.shape, terms.offset.shape[-2:]
-    size = max(_GEMM_COLUMNS, _BLOCK_ELEMENTS // (k * (d_in + d_out)))
+    size = max(_MIN_BLOCK, _BLOCK_ELEMENTS // (k * (d_in + d_out)))
     mean = np.empty((n, d_out))
     cov = np.empty((n, d_out, d_out)) if return_cov else None
     shared = not _per_query(terms)
-    work = _BlockWork(terms, min(n, size)) if shared else None
-    with np.errstate(over="ignore", invalid="ignore"):
+    work = _BlockWork(terms, min(n, size), kept=True) if shared else None
+    dd, most = d_out * d_out, min(n, size)
+    if return_cov:  # flat buffers for every block of the call
+        within, mirrored = _kept_buffer(dd * most, "w"), _kept_buffer(dd * most, "m")
+        weighted = _kept_buffer(k * d_out * most, "hd")
+    # The products are thin (inner size D_in + 1 or K): BLAS threads gain
+    # nothing on them and wait for a core another process holds (measured:
+    # 10k queries 3x slower on two threads under load); the limit costs ~8 us.
+    blas = single_threaded_blas() if n > _MIN_BLOCK else contextlib.nullcontext()
+    with blas, np.errstate(over="ignore", invalid="ignore"):
         for start in range(0, n, size):
             cols = slice(start, start + size)
             block = terms if shared else _take(terms, cols)
@@ -640,10 +710,12 @@ def _moments_blocks(terms: GMRTerms, x: np.ndarray, return_cov: bool):
             m = np.einsum("kb,kob->ob", h, mu)  # eq. 3.0.8
             mean[cols] = m.T
             if return_cov:
-                total = _within(block, h)
+                b = len(m[0])
                 mu -= m  # the deviations, in place (mu is a work buffer)
-                _add_between(h, mu, total)  # eq. 3.0.14, centred
-                _symmetric(total, out=cov[cols])
+                total = _within(block, h, within[: dd * b].reshape(dd, b))
+                hd = weighted[: k * d_out * b].reshape(k, d_out, b)
+                _add_between(h, mu, total, hd)  # eq. 3.0.14, centred
+                _symmetric(total, cov[cols], mirrored[: dd * b].reshape(dd, b))
     _check_finite(mean)
     if return_cov:
         _check_finite(cov)

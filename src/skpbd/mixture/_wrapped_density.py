@@ -166,7 +166,9 @@ def wrap_signed(
     diff : ndarray of shape (..., D)
     period : ndarray of shape (D,)
     inv_period : ndarray of shape (D,), optional
-        :func:`inverse_period` of ``period``, when the caller keeps it.
+        :func:`inverse_period` of ``period``, when the caller keeps it (and
+        calls this only with a periodic column: without one the result is
+        ``diff``, computed).
 
     Returns
     -------
@@ -175,8 +177,8 @@ def wrap_signed(
     """
     if inv_period is None:
         inv_period = inverse_period(period)
-    if not inv_period.any():
-        return diff
+        if not inv_period.any():
+            return diff
     # Whole-array arithmetic (no column gather): the inverse period is 0 on
     # non-periodic columns, which then lose exactly 0 * 0.
     return diff - period * np.rint(diff * inv_period)
@@ -192,6 +194,7 @@ def circular_mean(
     weights: np.ndarray,
     period: np.ndarray,
     periodic: np.ndarray | None = None,
+    columns: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Weighted means over the first axis that respect the wrap on periodic columns.
 
@@ -213,6 +216,9 @@ def circular_mean(
     period : ndarray of shape (D,)
     periodic : ndarray of int, optional
         ``np.flatnonzero(period > 0)``, when the caller keeps it.
+    columns : tuple of three ndarrays of shape (P, 1), optional
+        :func:`periodic_columns` of ``period`` and ``periodic``, when the
+        caller keeps them.
 
     Returns
     -------
@@ -222,22 +228,33 @@ def circular_mean(
     if periodic is None:
         periodic = np.flatnonzero(period > 0)
     w = weights[:, None, :]
-    mean = (w * values).sum(axis=0)
+    add = np.add.reduce  # the sums over the first axis, without ndarray.sum's wrapper
     if not len(periodic):
-        return mean
-    r = period[periodic][:, None]
+        return add(w * values, axis=0)
+    d = values.shape[1]
+    r, to_angle, to_value = columns or periodic_columns(period, periodic)
     picked = values[:, periodic]
-    theta = (2.0 * np.pi / r) * picked
-    sin = (w * np.sin(theta)).sum(axis=0)
-    cos = (w * np.cos(theta)).sum(axis=0)
-    ref = np.arctan2(sin, cos) * (r / (2.0 * np.pi))
+    theta = picked * to_angle
+    # The arithmetic means and the resultant vectors in one weighted sum.
+    sums = add(w * np.concatenate([values, np.sin(theta), np.cos(theta)], axis=1), 0)
+    mean, sin, cos = sums[:d], sums[d : d + len(r)], sums[d + len(r) :]
+    ref = np.arctan2(sin, cos)
+    ref *= to_value
     dev = picked - ref
     dev -= r * np.rint(dev / r)
-    circ = np.mod(ref + (w * dev).sum(axis=0), r)
+    circ = np.mod(add(w * dev, axis=0) + ref, r)
     # np.mod rounds tiny negative numbers up to exactly r (as in wrap).
-    circ -= r * (circ >= r)
+    np.subtract(circ, r, out=circ, where=circ >= r)
     mean[periodic] = circ
     return mean
+
+
+def periodic_columns(
+    period: np.ndarray, periodic: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``r``, ``2 pi / r`` and ``r / (2 pi)`` of the periodic columns, (P, 1) each."""
+    r = period[periodic, None]
+    return r, 2.0 * np.pi / r, r / (2.0 * np.pi)
 
 
 def nearest_images(data: np.ndarray, ref: np.ndarray, period: np.ndarray) -> np.ndarray:
@@ -245,7 +262,11 @@ def nearest_images(data: np.ndarray, ref: np.ndarray, period: np.ndarray) -> np.
     return wrap_signed(data[None, :, :] - ref[:, None, :], period)
 
 
-def lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def lattice_maha(
+    a: np.ndarray,
+    b: np.ndarray,
+    parts: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
     """Mahalanobis distances of every lattice image, ``|L_k^{-1}(d_nk - v_m)|^2``.
 
     Expanded as ``|a|^2 - 2 a.b + |b|^2`` with the whitened deviations
@@ -259,18 +280,29 @@ def lattice_maha(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ----------
     a : ndarray of shape (K, N, D)
     b : ndarray of shape (K, M, D)
+    parts : tuple of two ndarrays, optional
+        :func:`lattice_parts` of ``b``, when the caller keeps them.
 
     Returns
     -------
     ndarray of shape (K, N, M)
     """
     if b.shape[1] == 1:  # the lattice [0] (no periodic column here): |a|^2
-        return (a * a).sum(axis=2)[:, :, None]
-    maha = a @ np.swapaxes(b, -1, -2)  # (K, N, M)
-    maha *= -2.0
+        return np.add.reduce(a * a, axis=2, keepdims=True)
+    neg2_bt, b_sq = parts or lattice_parts(b)
+    maha = a @ neg2_bt  # (K, N, M)
     maha += np.einsum("knd,knd->kn", a, a)[:, :, None]
-    maha += np.einsum("kmd,kmd->km", b, b)[:, None, :]
+    maha += b_sq
     return np.maximum(maha, 0.0, out=maha)
+
+
+def lattice_parts(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What :func:`lattice_maha` needs of the whitened offsets ``b`` (K, M, D) alone.
+
+    ``-2 b^T`` (K, D, M) (the factor is exact: ``a @ (-2 b^T)`` is ``-2 (a @
+    b^T)`` bit for bit) and ``|b|^2`` (K, 1, M).
+    """
+    return -2.0 * np.swapaxes(b, -1, -2), np.einsum("kmd,kmd->km", b, b)[:, None, :]
 
 
 def wrapped_log_prob(

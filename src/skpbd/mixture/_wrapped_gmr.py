@@ -15,11 +15,14 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import _gmr
+from .._numeric import exp_normalize, exp_normalize_columns
 from ._wrapped_density import (
     circular_mean,
     inverse_period,
     lattice,
     lattice_maha,
+    lattice_parts,
+    periodic_columns,
     wrap_signed,
 )
 
@@ -41,6 +44,8 @@ class WrappedGMRTerms(NamedTuple):
         Whether any input is periodic (else the input lattice is ``[0]``).
     periodic_out : ndarray of int
         Indices of the periodic outputs.
+    circular_columns : tuple of three ndarrays of shape (P_out, 1)
+        Their :func:`periodic_columns`, for :func:`circular_mean`.
     out_columns : tuple of two ndarrays of shape (D_out, 1)
         ``period_out`` and its :func:`inverse_period` as columns, for deviations in
         the kernel's (..., D_out, N) layout.
@@ -50,11 +55,17 @@ class WrappedGMRTerms(NamedTuple):
         ``log pi_i - log|Sigma_i^I| / 2 - D_in log(2 pi) / 2``.
     whitened_offsets : ndarray of shape (K, M_in, D_in)
         ``(L_i^I)^{-1} v_m``.
+    offset_parts : tuple of two ndarrays
+        Their :func:`lattice_parts`, for :func:`lattice_maha`.
     image_offsets : ndarray of shape (K, M_in, D_out, 1)
         ``mu_i^O - A_i v_m``: the image means are ``A_i d + image_offsets``
         (eq. 3.2.1), in the kernel's queries-last layout.
     whiten_t : ndarray of shape (K, D_in, D_in)
         ``(L_i^I)^{-T}``, so that ``d @ whiten_t`` whitens row deviations.
+    query_bound : float
+        A ``|xi^I|_inf`` below which no lattice distance can overflow (see
+        :func:`_query_bound`): such a query needs neither the overflow guard nor
+        the finiteness check of :func:`_input_log_weights`.
     """
 
     gmr: _gmr.GMRTerms
@@ -64,12 +75,31 @@ class WrappedGMRTerms(NamedTuple):
     inv_period_in: np.ndarray
     periodic_in: bool
     periodic_out: np.ndarray
+    circular_columns: tuple[np.ndarray, np.ndarray, np.ndarray]
     out_columns: tuple[np.ndarray, np.ndarray]
     offsets_in: np.ndarray
     log_const: np.ndarray
     whitened_offsets: np.ndarray
+    offset_parts: tuple[np.ndarray, np.ndarray]
     image_offsets: np.ndarray
     whiten_t: np.ndarray
+    query_bound: float
+
+
+def _query_bound(mean_in, whiten_t, whitened_offsets) -> float:
+    """A ``|x|_inf`` below which every lattice distance of ``x`` is finite.
+
+    The nearest-image deviation is no longer than the plain one, so
+    ``|d|_inf <= |x|_inf + max |mu_i^I|``; its whitened entries are at most
+    ``D_in max |W| |d|_inf``. Below the bound they are under 1e150, and with
+    whitened offsets under 1e150 too every squared distance of
+    :func:`lattice_maha` is finite (with margin for the sums over ``D_in``).
+    """
+    d_in = mean_in.shape[1]
+    scale = d_in * float(np.abs(whiten_t).max())
+    if not (scale > 0 and np.abs(whitened_offsets).max(initial=0.0) < 1e150):
+        return 0.0
+    return max(1e150 / scale - float(np.abs(mean_in).max()), 0.0)
 
 
 def gmr_terms(
@@ -100,6 +130,9 @@ def gmr_terms(
     out_idx = np.asarray(out_idx, dtype=np.intp)
     g = _gmr.precompute(weights, means, covariances, in_idx, out_idx)
     offsets = lattice(period[in_idx], n_tiles)
+    whiten_t = np.ascontiguousarray(np.swapaxes(g.inv_chol_in, -1, -2))
+    whitened_offsets = offsets @ np.swapaxes(g.inv_chol_in, -1, -2)
+    periodic_out = np.flatnonzero(period[out_idx] > 0)
     return WrappedGMRTerms(
         gmr=g,
         mean_out=np.ascontiguousarray(means[:, out_idx]),
@@ -107,24 +140,27 @@ def gmr_terms(
         period_out=period[out_idx],
         inv_period_in=inverse_period(period[in_idx]),
         periodic_in=bool((period[in_idx] > 0).any()),
-        periodic_out=np.flatnonzero(period[out_idx] > 0),
+        periodic_out=periodic_out,
+        circular_columns=periodic_columns(period[out_idx], periodic_out),
         out_columns=(
             period[out_idx][:, None],
             inverse_period(period[out_idx])[:, None],
         ),
         offsets_in=offsets,
         log_const=g.log_const,
-        whitened_offsets=offsets @ np.swapaxes(g.inv_chol_in, -1, -2),
+        whitened_offsets=whitened_offsets,
+        offset_parts=lattice_parts(whitened_offsets),
         image_offsets=(
             means[:, None, out_idx] - offsets @ np.swapaxes(g.slope, -1, -2)
         )[..., None],
-        whiten_t=np.ascontiguousarray(np.swapaxes(g.inv_chol_in, -1, -2)),
+        whiten_t=whiten_t,
+        query_bound=_query_bound(g.mean_in, whiten_t, whitened_offsets),
     )
 
 
 def _input_log_weights(
-    terms: WrappedGMRTerms, x_in: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    terms: WrappedGMRTerms, x_in: np.ndarray, with_marginal: bool = True
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """Weights of eq. 3.2.1, the input log-marginal and the input deviations.
 
     Returns
@@ -132,8 +168,9 @@ def _input_log_weights(
     h : ndarray of shape (K * M_in, N)
         Normalized over components and offsets together (component-major),
         queries last as the kernel takes them.
-    log_marginal : ndarray of shape (N,)
-        ``log P(xi^I)`` under the wrapped input marginal.
+    log_marginal : ndarray of shape (N,) or None
+        ``log P(xi^I)`` under the wrapped input marginal (None unless
+        ``with_marginal``).
     diff : ndarray of shape (K, N, D_in)
         Nearest-image deviations ``wrap(xi^I - mu_i^I)``.
 
@@ -149,18 +186,38 @@ def _input_log_weights(
     diff = x_in[None, :, :] - g.mean_in[:, None, :]
     if terms.periodic_in:  # nearest images (nearest_images, inverse kept)
         diff = wrap_signed(diff, terms.period_in, terms.inv_period_in)
-    with np.errstate(over="ignore", invalid="ignore"):  # refused just below
-        a = diff @ terms.whiten_t
-        maha = lattice_maha(a, terms.whitened_offsets)  # (K, N, M)
-        log_p = terms.log_const[:, None, None] - 0.5 * maha
+    # One query within the bound cannot overflow: no guard and no check (their
+    # cost is a tenth of a control tick); the values are the same either way.
+    values = x_in[0].tolist() if n == 1 else [np.inf]
+    if -terms.query_bound < min(values) <= max(values) < terms.query_bound:
+        log_p = _log_joint(terms, diff)
+        if not with_marginal:  # one query, finite: the one-row normalizer
+            v = log_p.reshape(-1)
+            return exp_normalize(v, max(v.tolist()))[:, None], None, diff
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):  # refused just below
+            log_p = _log_joint(terms, diff)
+        if not np.isfinite(log_p.max(axis=0)).all():
+            raise ValueError(
+                "A query is too far from every component on its non-periodic "
+                "inputs for wrapped GMR (its squared distances overflow float64)."
+            )
     log_p = np.swapaxes(log_p, 1, 2).reshape(k * m, n)
-    if not np.isfinite(log_p.max(axis=0)).all():
-        raise ValueError(
-            "A query is too far from every component on its non-periodic inputs "
-            "for wrapped GMR (its squared distances overflow float64)."
-        )
-    h, log_marginal = _gmr.normalize(log_p)
-    return h, log_marginal, diff
+    if with_marginal:
+        h, log_marginal = _gmr.normalize(log_p)
+        return h, log_marginal, diff
+    total, _ = exp_normalize_columns(log_p)
+    log_p /= total
+    return log_p, None, diff
+
+
+def _log_joint(terms: WrappedGMRTerms, diff: np.ndarray) -> np.ndarray:
+    """``log pi_i + log N(d - v_m | 0, Sigma_i^I)``, (K, N, M), of deviations d."""
+    a = diff @ terms.whiten_t
+    maha = lattice_maha(a, terms.whitened_offsets, terms.offset_parts)
+    maha *= -0.5
+    maha += terms.log_const[:, None, None]
+    return maha
 
 
 def gmr_log_marginal(terms: WrappedGMRTerms, x_in: np.ndarray) -> np.ndarray:
@@ -174,7 +231,7 @@ def _images(terms: WrappedGMRTerms, x_in: np.ndarray) -> tuple[np.ndarray, np.nd
     The GMR kernel's layout (components first, queries last); means in the
     unwrapped chart of each component.
     """
-    h, _, diff = _input_log_weights(terms, x_in)
+    h, _, diff = _input_log_weights(terms, x_in, with_marginal=False)
     k, n, _ = diff.shape
     # eq. 3.2.1: mu_i^O + A_i (d_ni - v_m), d the nearest-image input deviation.
     base = terms.gmr.slope @ np.swapaxes(diff, 1, 2)  # (K, D_out, N)
@@ -240,13 +297,16 @@ def gmr_moments(
     cov : ndarray of shape (N, D_out, D_out) or None
     """
     h, mu = _images(terms, x_in)  # (K M, N), (K M, D_out, N)
-    mean = circular_mean(mu, h, terms.period_out, terms.periodic_out)  # (D_out, N)
+    mean = circular_mean(  # (D_out, N)
+        mu, h, terms.period_out, terms.periodic_out, terms.circular_columns
+    )
     if not return_cov:
         return np.ascontiguousarray(mean.T), None
-    k, d_out = terms.mean_out.shape
-    n = mean.shape[1]
+    k = terms.mean_out.shape[0]
     # Each component's images share its Schur complement S_i.
-    h_k = h if h.shape[0] == k else h.reshape(k, -1, n).sum(axis=1)
-    within = terms.gmr.cond_cov.reshape(k, d_out * d_out).T @ h_k
-    dev = wrap_signed(mu - mean, *terms.out_columns)
-    return np.ascontiguousarray(mean.T), _gmr.total_covariance(h, dev, within)
+    h_k = h if h.shape[0] == k else h.reshape(k, -1, h.shape[1]).sum(axis=1)
+    within = terms.gmr.cond_flat.T @ h_k
+    mu -= mean  # the deviations, in place (mu is this call's own array)
+    if len(terms.periodic_out):
+        mu = wrap_signed(mu, *terms.out_columns)
+    return np.ascontiguousarray(mean.T), _gmr.total_covariance(h, mu, within)
