@@ -58,22 +58,33 @@ def blas_line() -> str:
     return "BLAS (threadpoolctl): " + ("; ".join(parts) or "none found")
 
 
-def load_before(src: str):
-    """The skpbd package under ``src`` (another checkout) imported as ``skpbd_before``.
+def load_before(src: str, name: str = "skpbd_before"):
+    """The skpbd package under ``src`` (another checkout) imported as ``name``.
 
     For same-run comparisons of the current tree against a previous version:
-    both live in one process under different names.
+    both live in one process under different names. A second tree needs a
+    second name: its submodules would otherwise be the first tree's, already
+    imported under ``name`` (refused here).
     """
     import importlib
     import importlib.util
+    import os
     import sys
 
-    root = f"{src}/skpbd"
+    root = os.path.realpath(f"{src}/skpbd")
+    loaded = sys.modules.get(name)
+    if loaded is not None:
+        if os.path.dirname(os.path.realpath(loaded.__file__)) == root:
+            return loaded
+        raise ValueError(
+            f"{name} is already the tree at {os.path.dirname(loaded.__file__)}; "
+            f"load {src} under another name."
+        )
     spec = importlib.util.spec_from_file_location(
-        "skpbd_before", f"{root}/__init__.py", submodule_search_locations=[root]
+        name, f"{root}/__init__.py", submodule_search_locations=[root]
     )
     module = importlib.util.module_from_spec(spec)
-    sys.modules["skpbd_before"] = module
+    sys.modules[name] = module
     spec.loader.exec_module(module)
-    importlib.import_module("skpbd_before.control")
+    importlib.import_module(f"{name}.control")
     return module
