@@ -12,7 +12,7 @@ over interleaved repeats (see ``_timing.py``) and ratios to the loop:
    components through ``skpbd._gauss.log_pdf_from_inv_cholesky``; also against
    the straightforward broadcast of an (K, N, M, D) array of images, the
    vectorization one writes first. Then the sample blocking of
-   ``wrapped_log_prob`` (blocks of ``_BLOCK_ELEMENTS`` elements of the
+   ``wrapped_log_prob`` (blocks of ``BLOCK_ELEMENTS`` elements of the
    (K, rows, M) temporaries) against one block, for N = 100,000.
 2. M-step, eq. 2.3.6-2.3.8: ``m_step`` (responsibility sums and matrix
    products, no array of images) against a loop over the offsets that
@@ -147,17 +147,17 @@ def bench_e_step(repeat: int) -> None:
 
 def bench_blocking(repeat: int) -> None:
     n = 100_000
-    print(f"\n   blocking, N={n}, M=9: blocks of {_wrapped._BLOCK_ELEMENTS} elements")
+    print(f"\n   blocking, N={n}, M=9: blocks of {_wrapped.BLOCK_ELEMENTS} elements")
     data, w, mu, inv_chol, log_det, offsets, _ = make_problem(n, 1)
     args = (data, w, mu, inv_chol, log_det, PERIOD, offsets)
-    default = _wrapped._BLOCK_ELEMENTS
+    default = _wrapped.BLOCK_ELEMENTS
 
     def one_block():
-        _wrapped._BLOCK_ELEMENTS = 2**62
+        _wrapped.BLOCK_ELEMENTS = 2**62
         try:
             return wrapped_log_prob(*args)
         finally:
-            _wrapped._BLOCK_ELEMENTS = default
+            _wrapped.BLOCK_ELEMENTS = default
 
     np.testing.assert_array_equal(one_block(), wrapped_log_prob(*args))
     t = interleaved(
