@@ -89,10 +89,11 @@ _MIN_BLOCK = 256
 _ALIASED_COLUMNS = 512
 
 # Queries up to which the between-term of the covariance is one einsum over
-# every entry instead of D_out einsums over the rows of its upper triangle:
-# for a control tick the calls cost more than the entries (one row, D_out = 2:
-# 4.4 us instead of 9.3 us, measured).
-_FEW_QUERIES = 8
+# every entry instead of D_out einsums over the rows of its upper triangle: for
+# small blocks the calls cost more than the entries (one row, D_out = 2: 4.4
+# us instead of 9.3 us; 200 queries, K = 5-10, D_out = 2-3: 11-24 us instead of
+# 15-27 us; the rows win from ~1000 queries on: 60 against 89 us, measured).
+_FEW_QUERIES = 256
 
 _HALF = float(np.sqrt(0.5))
 
