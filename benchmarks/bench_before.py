@@ -117,6 +117,10 @@ def cases(lib) -> dict[str, object]:
         out[f"GMM({cov}).predict(return_cov) one row"] = lambda m=reg: m.predict(
             one, return_cov=True
         )
+        if cov == "full":  # one demonstration's reproduction
+            out["GMM(full).predict(return_cov) 200"] = lambda m=reg: m.predict(
+                tq[::50], return_cov=True
+            )
         out[f"GMM({cov}).predict_proba 10k"] = lambda m=reg: m.predict_proba(tq)
 
     angles = np.linspace(0, 8 * np.pi, 4000)
