@@ -268,17 +268,13 @@ def relative_inverse(
     # finite, and the differences o - b_j free of overflow), the solve, and
     # sum ||H||_F^2 * sum ||[A^{-1}, A^{-1} (o - b)]||_F^2, an upper bound of
     # every frame's squared condition number, below the singularity limit.
-    count = frames.size // (d + 1) ** 2
     total = np.vdot(frames, frames)
-    if frames[..., d, :].tobytes() == _bottom_row(d).tobytes() * count and (
-        total < 1e300
-    ):
+    if _bottom_rows_exact(frames, d) and total < 1e300:
         try:
             maps = _relative_solve(frames, origin, d)
         except np.linalg.LinAlgError:
             maps = None
-        limit = 1.0 / (d * _RCOND_EPS) ** 2
-        if maps is not None and total * np.vdot(maps, maps) < limit:
+        if maps is not None and _clearly_conditioned(total, maps, d):
             return origin, maps
     _diagnose_and_invert(frames, name, d)  # raises, naming the frame at fault
     with np.errstate(over="ignore", invalid="ignore"):  # valid but extreme
@@ -309,17 +305,28 @@ def _invert_if_clearly_valid(frames: np.ndarray, d: int) -> np.ndarray | None:
     :func:`_diagnose_and_invert`, which decides frame by frame and names the
     culprit.
     """
-    # Bitwise equality of the last rows with [0, ..., 0, 1] (4x cheaper than an
-    # element-wise test); a row that differs only by a -0.0 goes to the diagnosis.
-    count = frames.size // (d + 1) ** 2
-    if frames[..., d, :].tobytes() != _bottom_row(d).tobytes() * count:
+    if not _bottom_rows_exact(frames, d):
         return None
     try:
         inverse = np.linalg.inv(frames)
     except np.linalg.LinAlgError:
         return None
-    bound = np.vdot(frames, frames) * np.vdot(inverse, inverse)
-    return inverse if bound < 1.0 / (d * _RCOND_EPS) ** 2 else None
+    norm2 = np.vdot(frames, frames)
+    return inverse if _clearly_conditioned(norm2, inverse, d) else None
+
+
+def _bottom_rows_exact(frames: np.ndarray, d: int) -> bool:
+    """Every last row is ``[0, ..., 0, 1]``, bitwise (4x cheaper than an
+    element-wise test; a row that differs only by a -0.0 goes to the diagnosis)."""
+    count = frames.size // (d + 1) ** 2
+    return frames[..., d, :].tobytes() == _bottom_row(d).tobytes() * count
+
+
+def _clearly_conditioned(norm2: float, inverse: np.ndarray, d: int) -> bool:
+    """``sum ||H||_F^2 * sum ||inverse||_F^2`` (``norm2`` the first factor) below
+    the singularity limit of :func:`_invert_checked`: an upper bound of every
+    frame's squared condition number, NaN or infinite when an entry is."""
+    return bool(norm2 * np.vdot(inverse, inverse) < 1.0 / (d * _RCOND_EPS) ** 2)
 
 
 def _diagnose_and_invert(frames: np.ndarray, name: str, d: int) -> np.ndarray:
