@@ -173,3 +173,19 @@ def test_em_with_n_jobs_none_runs_its_blocks_on_the_pool(monkeypatch):
     with threadpool_limits(2, user_api="blas"):
         GMM(8, max_iter=2, tol=0, random_state=0, n_jobs=None).fit(X)
     assert workers and set(workers) == {1}
+
+
+def test_thread_buffer_is_kept_per_thread_and_name():
+    from concurrent.futures import ThreadPoolExecutor
+
+    from skpbd._parallel import thread_buffer
+
+    a = thread_buffer("test.a", 100, high=1000)
+    assert np.shares_memory(a, thread_buffer("test.a", 50, high=1000))
+    assert not np.shares_memory(a, thread_buffer("test.b", 100, high=1000))
+    assert not np.shares_memory(a, thread_buffer("test.a", 2000, high=1000))
+    assert not np.shares_memory(a, thread_buffer("test.a", 100, low=200, high=1000))
+    assert thread_buffer("test.a", 2000, high=1000).shape == (2000,)
+    with ThreadPoolExecutor(1) as pool:
+        other = pool.submit(thread_buffer, "test.a", 100, high=1000).result()
+    assert not np.shares_memory(a, other)

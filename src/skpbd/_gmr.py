@@ -44,14 +44,13 @@ from __future__ import annotations
 import contextlib
 import functools
 import math
-import threading
 from typing import NamedTuple
 
 import numpy as np
 
 from . import _gauss
 from ._numeric import EXP_FLOOR, exp_normalize, exp_normalize_columns
-from ._parallel import single_threaded_blas
+from ._parallel import single_threaded_blas, thread_buffer
 
 __all__ = [
     "FAR_MAHALANOBIS",
@@ -356,30 +355,19 @@ def _per_query(terms: GMRTerms) -> bool:
     return terms.mean_in.ndim == 3
 
 
-_KEPT = threading.local()
-
-
 def _kept_buffer(n: int, name: str) -> np.ndarray:
-    """A float64 work buffer of ``n`` elements kept by this thread between calls.
+    """A float64 work buffer of ``n`` elements kept by this thread between calls
+    (:func:`skpbd._parallel.thread_buffer`).
 
     A block's buffers are up to :data:`_BLOCK_ELEMENTS` (2 MiB) each: fresh
-    ones cost page faults whenever the allocator has returned them to the
-    system between calls (measured with blocks of 2**17: 515 faults, +70% CPU,
-    per 10k-query predict after a small fit; none when kept). One buffer per
-    name and thread, as large as the largest block it ran and at most twice
-    :data:`_BLOCK_ELEMENTS` (larger ones are fresh): up to ~5 MiB per thread
-    that predicted (K = 10, D = 1 + 3). Buffers under 128 KiB (glibc's
-    smallest threshold for mapping fresh pages) are fresh: they come from the
-    heap without faults. Only a caller that copies its results out before
+    ones page-fault (515 faults, +70% CPU, per 10k-query predict after a small
+    fit; none when kept). Up to twice :data:`_BLOCK_ELEMENTS` are kept: ~5 MiB
+    per thread that predicted (K = 10, D = 1 + 3). Under 128 KiB (glibc's
+    smallest threshold for mapping fresh pages) they are fresh: they come from
+    the heap without faults. Only a caller that copies its results out before
     returning may use them (:func:`_moments_blocks`).
     """
-    if not 2**14 <= n <= 2 * _BLOCK_ELEMENTS:  # small ones: fresh (no faults)
-        return np.empty(n)
-    buf = getattr(_KEPT, name, None)
-    if buf is None or buf.size < n:
-        buf = np.empty(n)
-        setattr(_KEPT, name, buf)
-    return buf[:n]
+    return thread_buffer(f"gmr.{name}", n, low=2**14, high=2 * _BLOCK_ELEMENTS)
 
 
 class _BlockWork:

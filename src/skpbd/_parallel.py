@@ -24,9 +24,11 @@ from concurrent.futures import ThreadPoolExecutor, wait
 from contextlib import contextmanager
 from functools import cache
 
+import numpy as np
+
 from ._validation import check_int
 
-__all__ = ["map_blocks", "n_threads", "single_threaded_blas"]
+__all__ = ["map_blocks", "n_threads", "single_threaded_blas", "thread_buffer"]
 
 # Below this many blocks a pool costs more (~0.1 ms to hand the tasks over and
 # wake the threads) than it can save.
@@ -93,6 +95,48 @@ def single_threaded_blas():
         for lib, threads in zip(libs, before, strict=True):
             if threads != 1:
                 lib.set_num_threads(threads)
+
+
+_kept = threading.local()  # per thread: .buffers, {name: flat float64 array}
+
+
+def thread_buffer(name: str, size: int, *, low: int = 0, high: int) -> np.ndarray:
+    """``size`` float64 elements of a work buffer kept by the calling thread.
+
+    Fresh arrays of a megabyte or more page-fault on this kind of VM whenever
+    the allocator has returned them to the system between calls (measured: 515
+    faults and +70% CPU per 10k-query GMR predict after a small fit; the
+    E-step's blocks at every EM iteration). Each thread (the caller and the
+    kept pools') keeps one buffer per ``name``, as large as the largest request
+    of ``low`` to ``high`` elements it made; other requests get a fresh array
+    (small ones come from the heap without faults, large ones are not kept).
+
+    The contents stay valid until the same thread's next request under
+    ``name``: a caller copies its results out before it returns.
+
+    Parameters
+    ----------
+    name : str
+        The buffer's key, one per distinct use (``"module.purpose"``).
+    size : int
+        Elements wanted.
+    low, high : int
+        Sizes outside ``[low, high]`` are not kept.
+
+    Returns
+    -------
+    ndarray of shape (size,)
+        A view of the kept buffer, or a fresh array; uninitialized.
+    """
+    if not low <= size <= high:
+        return np.empty(size)
+    kept = getattr(_kept, "buffers", None)
+    if kept is None:
+        kept = _kept.buffers = {}
+    flat = kept.get(name)
+    if flat is None or flat.size < size:
+        flat = kept[name] = np.empty(size)
+    return flat[:size]
 
 
 _pools: dict[int, ThreadPoolExecutor] = {}

@@ -16,13 +16,12 @@ iteration is one threaded pass over the data.
 from __future__ import annotations
 
 import math
-import threading
 
 import numpy as np
 
 from .. import _gauss
 from .._numeric import BLOCK_ELEMENTS, exp_normalize_columns
-from .._parallel import map_blocks
+from .._parallel import map_blocks, thread_buffer
 from ._stats import FrameData, MomentStats, from_sums, moment_sums
 
 __all__ = [
@@ -129,26 +128,12 @@ class BlockedLogProb:
         map_blocks(one, n, self.step, n_jobs)
 
 
-_buffers = threading.local()
-
-
 def _scratch(name: str, shape: tuple[int, ...]) -> np.ndarray:
-    """A work array ``name`` of ``shape`` for the calling thread, kept between calls.
-
-    Fresh 1 MiB arrays cost page faults on this kind of VM, at every block and
-    iteration; each thread (the caller and the kept pool's) keeps one buffer per
-    name of up to ``2 * BLOCK_ELEMENTS``, a larger one is made for the call.
-    """
-    size = math.prod(shape)
-    kept = getattr(_buffers, "kept", None)
-    if kept is None:
-        kept = _buffers.kept = {}
-    flat = kept.get(name)
-    if flat is None or flat.size < size:
-        flat = np.empty(size)
-        if size <= 2 * BLOCK_ELEMENTS:
-            kept[name] = flat
-    return flat[:size].reshape(shape)
+    """A work array of ``shape`` kept by the calling thread between blocks and
+    EM iterations (:func:`skpbd._parallel.thread_buffer`), up to ``2 *
+    BLOCK_ELEMENTS`` elements."""
+    flat = thread_buffer(f"estep.{name}", math.prod(shape), high=2 * BLOCK_ELEMENTS)
+    return flat.reshape(shape)
 
 
 def weighted_log_prob(data: FrameData, *params: np.ndarray, n_jobs=1):
